@@ -1,0 +1,173 @@
+"""Forward kinematics of the tree, vectorised over frames.
+
+Shapes
+------
+F frames, B bodies (ground is body 0), C coordinates.
+
+- ``q`` (F, C): coordinate values (rad or m), every coordinate of the model, in
+  model order (dependent coordinates of couplers are filled in from their
+  independent coordinate).
+- ``R`` (F, B, 3, 3) and ``p`` (F, B, 3): body poses in ground; a point ``x`` in
+  body b has ground coordinates ``R[:, b] @ x + p[:, b]``.
+- ``omega`` (F, C, 3) and ``vel`` (F, C, 3): the twist that coordinate k gives
+  the bodies it moves, per unit of its speed, in ground: the angular velocity and
+  the velocity of the body point that coincides with the ground origin. A point
+  ``P`` (ground coordinates) on a body moved by k moves with
+  ``vel[:, k] + cross(omega[:, k], P)`` per unit ``qdot_k``. These are partial
+  derivatives (coupled coordinates are treated as independent); use
+  :func:`coupling_matrix` to fold dependent coordinates into independent ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonemech.errors import DataError
+from bonemech.model.model import Model
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    x, y, z = a
+    return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]], dtype=float)
+
+
+def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotation matrices (F, 3, 3) about a fixed unit ``axis`` by ``angle`` (F,) (Rodrigues)."""
+    K = _skew(axis)
+    K2 = K @ K
+    s = np.sin(angle)[:, None, None]
+    c = np.cos(angle)[:, None, None]
+    return np.eye(3) + s * K + (1.0 - c) * K2
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """Body poses and per-coordinate twists (see the module docstring for shapes)."""
+
+    q: np.ndarray
+    R: np.ndarray
+    p: np.ndarray
+    omega: np.ndarray | None
+    vel: np.ndarray | None
+
+
+def complete_coordinates(model: Model, q: np.ndarray, qdot: np.ndarray | None = None, qddot: np.ndarray | None = None):
+    """Fill the dependent (coupled) coordinates from their independent ones.
+
+    Returns new arrays; ``qdot``/``qddot`` follow by the chain rule.
+    """
+    if not model.couplers:
+        return q, qdot, qddot
+    q = q.copy()
+    qdot = None if qdot is None else qdot.copy()
+    qddot = None if qddot is None else qddot.copy()
+    for c in model.couplers:
+        x = q[:, c.independent]
+        s = c.scale_factor
+        q[:, c.dependent] = s * c.function(x)
+        d1 = s * c.function(x, 1)
+        if qdot is not None:
+            xd = qdot[:, c.independent]
+            qdot[:, c.dependent] = d1 * xd
+            if qddot is not None:
+                d2 = s * c.function(x, 2)
+                qddot[:, c.dependent] = d2 * xd**2 + d1 * qddot[:, c.independent]
+    return q, qdot, qddot
+
+
+def coupling_matrix(model: Model, q: np.ndarray) -> np.ndarray:
+    """dq_full/dq (F, C, C): column i gives how every coordinate moves per unit
+    of coordinate i when i is independent (dependent columns are zero)."""
+    F, C = q.shape
+    T = np.broadcast_to(np.eye(C), (F, C, C)).copy()
+    for c in model.couplers:
+        T[:, :, c.dependent] = 0.0
+        T[:, c.dependent, c.independent] = c.scale_factor * c.function(q[:, c.independent], 1)
+    return T
+
+
+def check_coordinates(model: Model, q: np.ndarray, name: str = "q") -> np.ndarray:
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2 or q.shape[1] != model.n_coordinates:
+        raise DataError(
+            f"{name}: expected shape (n_frames, {model.n_coordinates}) (one column per coordinate of "
+            f"{model.name!r}), found {q.shape}"
+        )
+    if not np.all(np.isfinite(q)):
+        f, k = np.argwhere(~np.isfinite(q))[0]
+        raise DataError(f"{name}: non-finite value at frame {f}, coordinate {model.coordinates[k].name!r}")
+    return q
+
+
+def forward_kinematics(model: Model, q: np.ndarray, *, twists: bool = True) -> Kinematics:
+    """Body poses (and per-coordinate twists) for every frame.
+
+    Parameters
+    ----------
+    model : Model
+    q : ndarray (F, C)
+        Coordinate values in model order (rad, m). Dependent coordinates are
+        recomputed from their couplers.
+    twists : bool
+        Also compute ``omega`` and ``vel`` (F, C, 3).
+    """
+    q = check_coordinates(model, q)
+    q, _, _ = complete_coordinates(model, q)
+    F = q.shape[0]
+    B = model.n_bodies
+    C = model.n_coordinates
+    R = np.empty((F, B, 3, 3))
+    p = np.empty((F, B, 3))
+    R[:, 0] = np.eye(3)
+    p[:, 0] = 0.0
+    omega = np.zeros((F, C, 3)) if twists else None
+    vel = np.zeros((F, C, 3)) if twists else None
+    for jt in model.joints:
+        Rpb = R[:, jt.parent]
+        ppb = p[:, jt.parent]
+        RGF = Rpb @ jt.parent_R
+        pGF = ppb + Rpb @ jt.parent_p
+        RFM = np.broadcast_to(np.eye(3), (F, 3, 3))
+        pFM = np.zeros((F, 3))
+        w_local = {}
+        v_local = {}
+        for ax in jt.axes:
+            x = q[:, ax.coordinate] if ax.coordinate >= 0 else np.zeros(F)
+            val = np.broadcast_to(np.asarray(ax.function(x), dtype=float), (F,))
+            if ax.kind == "rotation":
+                if twists and ax.coordinate >= 0:
+                    d = np.broadcast_to(np.asarray(ax.function(x, 1), dtype=float), (F,))
+                    # axis of this rotation, expressed in F (body-fixed sequence)
+                    a_F = RFM @ ax.axis
+                    w_local[ax.coordinate] = w_local.get(ax.coordinate, 0.0) + d[:, None] * a_F
+                RFM = RFM @ axis_rotation(ax.axis, val)
+            else:
+                pFM = pFM + val[:, None] * ax.axis
+                if twists and ax.coordinate >= 0:
+                    d = np.broadcast_to(np.asarray(ax.function(x, 1), dtype=float), (F,))
+                    v_local[ax.coordinate] = v_local.get(ax.coordinate, 0.0) + d[:, None] * ax.axis
+        RGM = RGF @ RFM
+        pGM = pGF + np.einsum("fij,fj->fi", RGF, pFM)
+        RGC = RGM @ jt.child_R.T
+        pGC = pGM - RGC @ jt.child_p
+        R[:, jt.child] = RGC
+        p[:, jt.child] = pGC
+        if twists:
+            for k in jt.coordinates:
+                w = np.einsum("fij,fj->fi", RGF, w_local[k]) if k in w_local else np.zeros((F, 3))
+                vM = np.einsum("fij,fj->fi", RGF, v_local[k]) if k in v_local else np.zeros((F, 3))
+                omega[:, k] = w
+                vel[:, k] = vM - np.cross(w, pGM)
+    return Kinematics(q=q, R=R, p=p, omega=omega, vel=vel)
+
+
+def body_point_positions(kin: Kinematics, body: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Ground positions (F, P, 3) of points ``local`` (P, 3) or (F, P, 3) fixed in ``body`` (P,)."""
+    Rb = kin.R[:, body]  # (F, P, 3, 3)
+    if local.ndim == 2:
+        return np.einsum("fpij,pj->fpi", Rb, local) + kin.p[:, body]
+    return np.einsum("fpij,fpj->fpi", Rb, local) + kin.p[:, body]

@@ -1,0 +1,330 @@
+"""Muscle paths: lengths, lengthening speeds, moment arms and force lines.
+
+Shapes
+------
+F frames, M muscles, C coordinates, P path points of all muscles together
+(muscle m owns points ``start[m]:start[m+1]``).
+
+- ``length`` (F, M) m; ``speed`` (F, M) m/s (positive when lengthening);
+- ``moment_arms`` (F, M, C): r = -dL/dq (m per rad for rotational coordinates,
+  dimensionless for translational ones), OpenSim's sign. For a coordinate that
+  drives others through a CoordinateCouplerConstraint, the moment arm is the
+  total derivative (the dependent coordinates move with it), as OpenSim's
+  MomentArmSolver reports it; dependent coordinates get their partial one.
+
+A path's length is the sum of the distances between consecutive *active*
+points: ConditionalPathPoints are active while their coordinate lies within
+their range (ends included), as in OpenSim's ConditionalPathPoint::isActive.
+Wrap surfaces are not applied yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonemech.errors import DataError
+from bonemech.geometry.kinematics import (
+    Kinematics,
+    check_coordinates,
+    complete_coordinates,
+    coupling_matrix,
+    forward_kinematics,
+)
+from bonemech.model.model import Model
+
+
+@dataclass(frozen=True)
+class PathTable:
+    """All path points of a model as flat arrays (compiled once per model)."""
+
+    body: np.ndarray  # (P,) body index of each point
+    muscle: np.ndarray  # (P,) muscle index
+    start: np.ndarray  # (M+1,) first point of each muscle
+    local: np.ndarray  # (P, 3) fixed location in the body frame
+    conditional: np.ndarray  # (P,) bool
+    cond_coord: np.ndarray  # (P,) coordinate index or -1
+    cond_range: np.ndarray  # (P, 2)
+    moving: tuple[int, ...]  # indices of moving points
+    candidates: np.ndarray  # (Q,) points whose incoming segment may span bodies or moving points
+
+
+def path_table(model: Model) -> PathTable:
+    """The model's :class:`PathTable` (built on first use, then cached)."""
+    cache = model.extras.setdefault("_cache", {})
+    if "paths" in cache:
+        return cache["paths"]
+    body, muscle, local, cond, ck, cr, moving = [], [], [], [], [], [], []
+    start = [0]
+    for m, mu in enumerate(model.muscles):
+        for pt in mu.points:
+            if pt.kind == "moving":
+                moving.append(len(body))
+            body.append(pt.body)
+            muscle.append(m)
+            local.append(pt.location)
+            cond.append(pt.kind == "conditional")
+            ck.append(pt.coordinate if pt.kind == "conditional" else -1)
+            cr.append(pt.range)
+        start.append(len(body))
+    body = np.array(body, dtype=int)
+    muscle = np.array(muscle, dtype=int)
+    cond = np.array(cond, dtype=bool)
+    moving_set = set(moving)
+    # a point's incoming segment can span two bodies when any of its possible
+    # predecessors (back to the last unconditional point) is on another body
+    cand = []
+    for m in range(len(model.muscles)):
+        for i in range(start[m] + 1, start[m + 1]):
+            j = i - 1
+            span = i in moving_set
+            while j >= start[m]:
+                if body[j] != body[i] or j in moving_set:
+                    span = True
+                if not cond[j]:
+                    break
+                j -= 1
+            if span:
+                cand.append(i)
+    table = PathTable(
+        body=body,
+        muscle=muscle,
+        start=np.array(start, dtype=int),
+        local=np.array(local, dtype=float).reshape(-1, 3),
+        conditional=cond,
+        cond_coord=np.array(ck, dtype=int),
+        cond_range=np.array(cr, dtype=float).reshape(-1, 2),
+        moving=tuple(moving),
+        candidates=np.array(cand, dtype=int),
+    )
+    cache["paths"] = table
+    return table
+
+
+@dataclass(frozen=True)
+class PathPoints:
+    """Path points of every muscle at every frame.
+
+    ``position`` (F, P, 3) in ground; ``active`` (F, P) bool; ``prev`` (F, P)
+    index of the previous active point of the same muscle (-1 if none);
+    ``unit`` (F, P, 3) unit vector from the previous active point to this one
+    (zero where there is no incoming segment); ``seglen`` (F, P) that segment's
+    length.
+    """
+
+    position: np.ndarray
+    active: np.ndarray
+    prev: np.ndarray
+    unit: np.ndarray
+    seglen: np.ndarray
+
+
+def _moving_local(model: Model, table: PathTable, q: np.ndarray, deriv: int = 0) -> dict[int, np.ndarray]:
+    """Local positions (deriv=0) or per-axis derivatives of moving points."""
+    out = {}
+    for i in table.moving:
+        m = table.muscle[i]
+        pt = model.muscles[m].points[i - table.start[m]]
+        cols = []
+        for ax in range(3):
+            k = pt.moving_coordinates[ax]
+            f = pt.moving_functions[ax]
+            x = q[:, k] if k >= 0 else np.zeros(q.shape[0])
+            if deriv and k < 0:
+                cols.append(np.zeros(q.shape[0]))
+            else:
+                cols.append(np.broadcast_to(np.asarray(f(x, deriv), dtype=float), (q.shape[0],)))
+        out[i] = np.stack(cols, axis=-1)
+    return out
+
+
+def path_points(model: Model, kin: Kinematics) -> PathPoints:
+    """Ground positions and active flags of all path points."""
+    table = path_table(model)
+    q = kin.q
+    F = q.shape[0]
+    P = table.body.size
+    local = np.broadcast_to(table.local, (F, P, 3))
+    if table.moving:
+        local = local.copy()
+        for i, loc in _moving_local(model, table, q).items():
+            local[:, i] = loc
+    pos = np.einsum("fpij,fpj->fpi", kin.R[:, table.body], local) + kin.p[:, table.body]
+    active = np.ones((F, P), dtype=bool)
+    if table.conditional.any():
+        ci = np.flatnonzero(table.conditional)
+        qc = q[:, table.cond_coord[ci]]
+        active[:, ci] = (qc >= table.cond_range[ci, 0]) & (qc <= table.cond_range[ci, 1])
+    idx = np.broadcast_to(np.arange(P), (F, P))
+    last = np.maximum.accumulate(np.where(active, idx, -1), axis=1)
+    prev = np.full((F, P), -1, dtype=int)
+    prev[:, 1:] = last[:, :-1]
+    own_start = table.start[table.muscle]
+    prev = np.where(active & (prev >= own_start[None, :]), prev, -1)
+    has = prev >= 0
+    d = pos - np.take_along_axis(pos, np.maximum(prev, 0)[..., None], axis=1)
+    seglen = np.where(has, np.linalg.norm(d, axis=-1), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(has[..., None] & (seglen[..., None] > 0), d / seglen[..., None], 0.0)
+    return PathPoints(position=pos, active=active, prev=prev, unit=unit, seglen=seglen)
+
+
+@dataclass(frozen=True)
+class MuscleGeometry:
+    """Musculotendon geometry over frames (see the module docstring for shapes)."""
+
+    length: np.ndarray
+    speed: np.ndarray | None
+    moment_arms: np.ndarray | None
+    points: PathPoints
+    kinematics: Kinematics
+
+
+def _muscle_sum(table: PathTable, per_point: np.ndarray) -> np.ndarray:
+    """Sum a (F, P) array over each muscle's points -> (F, M)."""
+    cs = np.concatenate([np.zeros((per_point.shape[0], 1)), np.cumsum(per_point, axis=1)], axis=1)
+    return cs[:, table.start[1:]] - cs[:, table.start[:-1]]
+
+
+def partial_moment_arms(model: Model, kin: Kinematics, pts: PathPoints) -> np.ndarray:
+    """-dL/dq_k (F, M, C) with every coordinate treated as independent."""
+    table = path_table(model)
+    F = kin.q.shape[0]
+    M = model.n_muscles
+    C = model.n_coordinates
+    A = model.coordinate_affects_body.astype(float)  # (C, B)
+    cand = table.candidates
+    out = np.zeros((F, M, C))
+    if cand.size:
+        u = pts.unit[:, cand]  # (F, Q, 3)
+        Pq = pts.position[:, cand]
+        prev = pts.prev[:, cand]
+        valid = prev >= 0
+        bprev = table.body[np.maximum(prev, 0)]  # (F, Q)
+        s = A[:, table.body[cand]][None, :, :] - np.transpose(A[:, bprev], (1, 0, 2))  # (F, C, Q)
+        s = np.where(valid[:, None, :], s, 0.0)
+        c2 = np.cross(Pq, u)
+        G = u @ np.transpose(kin.vel, (0, 2, 1)) + c2 @ np.transpose(kin.omega, (0, 2, 1))  # (F, Q, C)
+        contrib = np.transpose(s, (0, 2, 1)) * G  # (F, Q, C)
+        inc = np.zeros((cand.size, M))
+        inc[np.arange(cand.size), table.muscle[cand]] = 1.0
+        out -= np.einsum("fqc,qm->fmc", contrib, inc)
+    if table.moving:
+        dloc = _moving_local(model, table, kin.q, deriv=1)
+        for i, dl in dloc.items():
+            m = table.muscle[i]
+            pt = model.muscles[m].points[i - table.start[m]]
+            Rb = kin.R[:, table.body[i]]
+            act = pts.active[:, i]
+            # following active point: the first j > i in the same muscle whose prev is i
+            nxt_u = np.zeros((F, 3))
+            for j in range(i + 1, table.start[m + 1]):
+                hit = pts.prev[:, j] == i
+                nxt_u[hit] = pts.unit[hit, j]
+            for ax in range(3):
+                k = pt.moving_coordinates[ax]
+                if k < 0:
+                    continue
+                dP = Rb[:, :, ax] * dl[:, ax][:, None]  # (F, 3) ground motion per unit q_k
+                dL = np.einsum("fi,fi->f", pts.unit[:, i], dP) - np.einsum("fi,fi->f", nxt_u, dP)
+                out[:, m, k] -= np.where(act, dL, 0.0)
+    return out
+
+
+def muscle_geometry(
+    model: Model,
+    q: np.ndarray,
+    qdot: np.ndarray | None = None,
+    *,
+    moment_arms: bool = True,
+) -> MuscleGeometry:
+    """Musculotendon lengths, lengthening speeds and moment arms.
+
+    Parameters
+    ----------
+    model : Model
+    q : ndarray (F, C)
+        Coordinates in model order (rad, m).
+    qdot : ndarray (F, C), optional
+        Coordinate speeds (rad/s, m/s); gives ``speed``.
+    moment_arms : bool
+        Compute ``moment_arms`` (F, M, C).
+    """
+    q = check_coordinates(model, q)
+    if qdot is not None:
+        qdot = check_coordinates(model, qdot, "qdot")
+        if qdot.shape != q.shape:
+            raise DataError(f"qdot: expected shape {q.shape}, found {qdot.shape}")
+    q, qdot, _ = complete_coordinates(model, q, qdot)
+    need_partials = moment_arms or qdot is not None
+    kin = forward_kinematics(model, q, twists=need_partials)
+    pts = path_points(model, kin)
+    table = path_table(model)
+    length = _muscle_sum(table, pts.seglen)
+    speed = None
+    r_total = None
+    if need_partials:
+        r_part = partial_moment_arms(model, kin, pts)
+        if qdot is not None:
+            speed = -np.einsum("fmc,fc->fm", r_part, qdot)
+        if moment_arms:
+            if model.couplers:
+                T = coupling_matrix(model, kin.q)  # (F, C, C): dq_full/dq_i
+                r_total = np.einsum("fmc,fci->fmi", r_part, T)
+                for c in model.couplers:
+                    r_total[:, :, c.dependent] = r_part[:, :, c.dependent]
+            else:
+                r_total = r_part
+    return MuscleGeometry(length=length, speed=speed, moment_arms=r_total, points=pts, kinematics=kin)
+
+
+@dataclass(frozen=True)
+class ForceLines:
+    """Where and along which direction each muscle pulls on each body.
+
+    For every path point (P of them, flat over muscles): ``muscle`` (P,),
+    ``body`` (P,), ``position`` (F, P, 3) in ground and ``local`` (F, P, 3) in
+    the body frame, ``direction`` (F, P, 3): the force that a unit tension puts
+    on that body at that point, in ground (sum of the unit vectors towards the
+    neighbouring active points; zero where the point is inactive), and
+    ``direction_local`` the same in the body frame. Summed over a muscle's
+    points on one body, these give the muscle's whole load on that body; points
+    on the same body whose pulls cancel (a straight via point) still appear so
+    that section loads along a bone see where each force acts.
+    """
+
+    muscle: np.ndarray
+    body: np.ndarray
+    position: np.ndarray
+    local: np.ndarray
+    direction: np.ndarray
+    direction_local: np.ndarray
+    active: np.ndarray
+
+
+def muscle_force_lines(model: Model, q: np.ndarray, *, geometry: MuscleGeometry | None = None) -> ForceLines:
+    """Points of application and directions of the muscle tensions on each body."""
+    geo = geometry if geometry is not None else muscle_geometry(model, q, moment_arms=False)
+    pts = geo.points
+    kin = geo.kinematics
+    table = path_table(model)
+    F, P = pts.active.shape
+    direction = np.zeros((F, P, 3))
+    has = pts.prev >= 0
+    # pull towards the previous point: -unit at this point; towards the next: +unit at the next
+    direction -= np.where(has[..., None], pts.unit, 0.0)
+    fr, ii = np.nonzero(has)
+    np.add.at(direction, (fr, pts.prev[fr, ii]), pts.unit[fr, ii])
+    Rb = kin.R[:, table.body]
+    local = np.einsum("fpji,fpj->fpi", Rb, pts.position - kin.p[:, table.body])
+    dloc = np.einsum("fpji,fpj->fpi", Rb, direction)
+    return ForceLines(
+        muscle=table.muscle,
+        body=table.body,
+        position=pts.position,
+        local=local,
+        direction=direction,
+        direction_local=dloc,
+        active=pts.active,
+    )

@@ -1,0 +1,386 @@
+"""Contraction dynamics of a Hill-type muscle with an elastic (or rigid) tendon.
+
+Shapes: musculotendon length ``l_mtu`` (n_frames, n_muscles) in m, lengthening
+speed ``v_mtu`` (n_frames, n_muscles) in m/s, ``time`` (n_frames,) in s,
+excitation and activation (n_frames, n_muscles). Forces in N, along the tendon.
+
+Model (Zajac 1989; OpenSim's Thelen2003Muscle and Millard2012EquilibriumMuscle):
+the tendon force ``F_T = F_max f_T(l_T / l_s)`` equals the fibre force along the
+tendon ``F_max (a f_L(l_M / l_o) f_V(v_M / (v_max l_o)) + f_PE(l_M / l_o)) cos(alpha)``,
+with the fixed-height pennation model ``l_M sin(alpha) = l_o sin(alpha_o)`` and
+``l_MTU = l_T + l_M cos(alpha)`` (OpenSim's MuscleFixedWidthPennationModel).
+For Thelen2003Muscle the force-velocity curve is activation dependent: Thelen
+(2003, eq. 6) scales the velocity by (0.25 + 0.75 a), so
+``f_V(a, v) = f_V(v / (0.25 + 0.75 a))`` (OpenSim ``Thelen2003Muscle::calcdlceN``).
+
+State: the fibre length. Integrating it by backward Euler makes each step one
+scalar equation per muscle, ``F_T(l_M) = F_M(l_M, (l_M - l_M_prev) / dt) cos(alpha)``,
+that uses only the forward curves: no inversion of the force-velocity curve,
+which is singular at a = 0 or f_L = 0 -- exactly where Munih & Kralj's u = 0
+bound lives -- and it stays stable however stiff the tendon (the step is
+L-stable; a stiff tendon only makes the equation steeper). Tendon force as the
+state (De Groote et al. 2016, explicit form) needs that inversion. Each step is
+solved by a vectorised, bracketed Newton iteration over all muscles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonemech.errors import DataError, ModelError, SolverError
+from bonemech.muscle.activation import (
+    activation_step,
+    check_frames_muscles,
+    check_time,
+    time_constants,
+)
+
+_NEWTON_MAXITER = 60
+
+
+# ------------------------------------------------------------------ plumbing
+def get_curves(params, curves=None):
+    """The curve set to use: ``curves`` or the default family of ``params``."""
+    if curves is not None:
+        return curves
+    from bonemech.muscle.curves import curves_for
+
+    return curves_for(params)
+
+
+def validate(params) -> None:
+    """ModelError naming the muscle for nonsense Hill parameters."""
+    names = params.names
+    checks = (
+        ("optimal_fiber_length", np.asarray(params.optimal_fiber_length, float), lambda x: x > 0, "> 0 m"),
+        ("max_isometric_force", np.asarray(params.max_isometric_force, float), lambda x: x > 0, "> 0 N"),
+        ("tendon_slack_length", np.asarray(params.tendon_slack_length, float), lambda x: x >= 0, ">= 0 m"),
+        ("pennation_angle_at_optimal", np.asarray(params.pennation_angle_at_optimal, float),
+         lambda x: (x >= 0) & (x < np.pi / 2), "in [0, 90) deg"),
+        ("max_contraction_velocity", np.asarray(params.max_contraction_velocity, float), lambda x: x > 0,
+         "> 0 optimal fibre lengths/s"),
+    )
+    for field, x, ok, want in checks:
+        bad = np.flatnonzero(~(ok(x) & np.isfinite(x)))
+        if bad.size:
+            i = bad[0]
+            raise ModelError(
+                f"muscle {names[i]!r}: {field} must be {want}; found {x[i]!r}"
+                + (f" (and {bad.size - 1} more muscles)" if bad.size > 1 else "")
+                + "; fix the muscle's parameters in the model"
+            )
+
+
+def _pen_height(params) -> np.ndarray:
+    return np.asarray(params.optimal_fiber_length, float) * np.sin(
+        np.asarray(params.pennation_angle_at_optimal, float)
+    )
+
+
+def _fv_scale(params, activation) -> np.ndarray:
+    """Thelen's activation-dependent velocity scale (0.25 + 0.75 a); 1 for other classes."""
+    is_thelen = np.array([c.startswith("Thelen2003Muscle") for c in params.model_class])
+    return np.where(is_thelen, 0.25 + 0.75 * np.asarray(activation, float), 1.0)
+
+
+def check_lengths(params, l_mtu, v_mtu=None, time=None):
+    """Validate shapes; return float arrays (l_mtu, v_mtu or None, time or None)."""
+    l = np.asarray(l_mtu, dtype=float)
+    check_frames_muscles("l_mtu", l, None, params.n_muscles)
+    v = None
+    if v_mtu is not None:
+        v = np.asarray(v_mtu, dtype=float)
+        if v.shape != l.shape:
+            raise DataError(
+                f"v_mtu must have the shape of l_mtu {l.shape} (n_frames, n_muscles); found shape {v.shape}"
+            )
+    t = None if time is None else check_time(time, l.shape[0])
+    if not np.all(np.isfinite(l)):
+        raise DataError("l_mtu has non-finite values; musculotendon lengths must be finite (m)")
+    return l, v, t
+
+
+# --------------------------------------------------------------- muscle forces
+@dataclass
+class FiberForces:
+    """Forces of a fibre state, all (n_frames, n_muscles), N along the tendon unless said."""
+
+    fiber_length: np.ndarray  # m
+    cos_pennation: np.ndarray
+    tendon_force: np.ndarray
+    active_along_tendon: np.ndarray  # a f_L f_V F_max cos(alpha)
+    passive_along_tendon: np.ndarray  # f_PE F_max cos(alpha)
+    capacity_along_tendon: np.ndarray  # f_L f_V F_max cos(alpha) (a = 1)
+
+
+def rigid_tendon_fiber_kinematics(params, l_mtu, v_mtu=None):
+    """Fibre length (m), cos(alpha) and fibre velocity (m/s) with a rigid tendon.
+
+    ``l_M cos(alpha) = l_MTU - l_s`` with constant panel height h = l_o sin(alpha_o),
+    so ``l_M = sqrt(h^2 + (l_MTU - l_s)^2)`` and ``v_M = v_MTU cos(alpha)``
+    (OpenSim MuscleFixedWidthPennationModel::calcFiberLength / calcFiberVelocity
+    with zero tendon velocity). Returns (l_M, cos_alpha, v_M or None).
+    """
+    h = _pen_height(params)
+    x = l_mtu - np.asarray(params.tendon_slack_length, float)
+    lm = np.sqrt(h * h + x * x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_a = np.where(lm > 0, x / lm, 1.0)
+    v = None if v_mtu is None else v_mtu * cos_a
+    return lm, cos_a, v
+
+
+def fiber_forces(params, curves, lm, activation, v_fiber=None, l_mtu=None) -> FiberForces:
+    """Fibre and tendon forces for a given fibre length and velocity (all vectorised)."""
+    lo = np.asarray(params.optimal_fiber_length, float)
+    F0 = np.asarray(params.max_isometric_force, float)
+    h = _pen_height(params)
+    lm = np.maximum(lm, h * (1 + 1e-12))
+    cos_a = np.sqrt(np.maximum(lm * lm - h * h, 0.0)) / lm
+    ln = lm / lo
+    fl = curves.active_force_length(ln)
+    if v_fiber is None:
+        fv = np.ones_like(ln)
+    else:
+        vn = v_fiber / (np.asarray(params.max_contraction_velocity, float) * lo)
+        fv = curves.force_velocity(vn / _fv_scale(params, activation))
+    fpe = curves.passive_force_length(ln)
+    cap = F0 * fl * fv * cos_a
+    if l_mtu is None:
+        ft = np.full_like(lm, np.nan)
+    else:
+        lt = l_mtu - lm * cos_a
+        ft = F0 * curves.tendon_force_length(lt / np.asarray(params.tendon_slack_length, float))
+    return FiberForces(lm, cos_a, ft, activation * cap, F0 * fpe * cos_a, cap)
+
+
+# ----------------------------------------------------------- the core solver
+def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None, v_fixed=None, guess=None):
+    """Solve F_T(l_M) = F_M(l_M, v) cos(alpha) for l_M, vectorised.
+
+    Velocity: ``(l_M - lm_prev) / dt`` if ``lm_prev`` is given (backward Euler),
+    else ``v_fixed`` (fixed during the solve), else 0 (f_V = 1, isometric).
+    Bracketed Newton: the bracket [h, rigid-tendon length] always holds a root
+    because the residual is >= 0 at the short end (cos(alpha) -> 0) and <= 0 at
+    the long end (slack tendon); a Newton step leaving the bracket is replaced by
+    bisection. Shapes broadcast over (..., n_muscles).
+    """
+    lo = np.asarray(params.optimal_fiber_length, float)
+    F0 = np.asarray(params.max_isometric_force, float)
+    ls = np.asarray(params.tendon_slack_length, float)
+    vmax_lo = np.asarray(params.max_contraction_velocity, float) * lo
+    h = _pen_height(params)
+    a = np.asarray(activation, float)
+    shape = np.broadcast_shapes(np.shape(l_mtu), np.shape(a))
+    l_mtu = np.broadcast_to(l_mtu, shape)
+    a = np.broadcast_to(a, shape)
+    sc = _fv_scale(params, a)
+
+    lm_hi, _, _ = rigid_tendon_fiber_kinematics(params, l_mtu)
+    lm_hi = np.maximum(lm_hi, 1e-3 * lo) * (1 + 1e-12)
+    lm_lo = np.broadcast_to(np.maximum(h * (1 + 1e-9), 1e-3 * lo), shape).copy()
+    lm_lo = np.minimum(lm_lo, lm_hi * (1 - 1e-9))
+    if guess is None:
+        lm = np.clip(np.broadcast_to(lo, shape), lm_lo, lm_hi)
+    else:
+        lm = np.clip(guess, lm_lo, lm_hi)
+    lm = np.array(lm, dtype=float)
+
+    tol = 1e-9 * F0
+    for _ in range(_NEWTON_MAXITER):
+        x = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
+        cos_a = x / lm
+        dcos = h * h / (lm * lm * np.maximum(x, 1e-300))  # d cos(alpha) / d l_M
+        ln = lm / lo
+        fl, dfl = curves.active_force_length(ln), curves.active_force_length(ln, deriv=1)
+        fpe, dfpe = curves.passive_force_length(ln), curves.passive_force_length(ln, deriv=1)
+        if lm_prev is not None:
+            vn = (lm - lm_prev) / (dt * vmax_lo * sc)
+            fv, dfv = curves.force_velocity(vn), curves.force_velocity(vn, deriv=1)
+            dvn = 1.0 / (dt * vmax_lo * sc)
+        elif v_fixed is not None:
+            fv, dfv, dvn = curves.force_velocity(v_fixed / (vmax_lo * sc)), 0.0, 0.0
+        else:
+            fv, dfv, dvn = 1.0, 0.0, 0.0
+        fm = a * fl * fv + fpe
+        tn = (l_mtu - x) / ls
+        ft, dft = curves.tendon_force_length(tn), curves.tendon_force_length(tn, deriv=1)
+        r = F0 * (ft - fm * cos_a)
+        dfm = (a * dfl * fv + fpe * 0 + dfpe) / lo + a * fl * dfv * dvn
+        dr = F0 * (-dft * cos_a / ls - dfm * cos_a - fm * dcos)
+        done = np.abs(r) <= tol
+        if np.all(done | (lm_hi - lm_lo <= 1e-13 * lo)):
+            break
+        # shrink the bracket with the sign of the residual (r > 0: fibre too short)
+        pos = r > 0
+        lm_lo = np.where(pos & ~done, lm, lm_lo)
+        lm_hi = np.where(~pos & ~done, lm, lm_hi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = lm - r / dr
+        bad = ~np.isfinite(step) | (step <= lm_lo) | (step >= lm_hi)
+        lm = np.where(done, lm, np.where(bad, 0.5 * (lm_lo + lm_hi), step))
+    else:
+        worst = np.unravel_index(np.argmax(np.abs(r) / F0), r.shape)
+        raise SolverError(
+            f"fibre-tendon equilibrium did not converge for muscle {params.names[worst[-1]]!r} "
+            f"(residual {r[worst]:.3g} N after {_NEWTON_MAXITER} iterations); "
+            "check its parameters and l_mtu"
+        )
+    return lm
+
+
+# ---------------------------------------------------------------- public API
+def equilibrium_fiber_length(params, curves, l_mtu, activation, v_mtu=None) -> np.ndarray:
+    """Fibre length (n_frames, n_muscles), m, at fibre-tendon force equilibrium.
+
+    Parameters
+    ----------
+    params : MuscleParameters
+    curves : CurveSet or None (default family of ``params``)
+    l_mtu : array_like (n_frames, n_muscles), m
+    activation : array_like broadcastable to l_mtu
+    v_mtu : array_like (n_frames, n_muscles), m/s, optional
+        None: isometric equilibrium (f_V = 1). Given: the musculotendon speed is
+        shared between fibre and tendon by their stiffnesses, ``v_M cos(alpha) =
+        K_T / (K_T + K_M) v_MTU``, and f_V is evaluated at that fibre speed -- the
+        heuristic of OpenSim's ``Thelen2003Muscle::initMuscleState`` (which then
+        writes v_M = cos(alpha) * (fibre speed along the tendon), as done here).
+    """
+    validate(params)
+    curves = get_curves(params, curves)
+    l, v, _ = check_lengths(params, l_mtu, v_mtu)
+    lm = _solve_fiber_length(params, curves, l, activation)
+    if v is None:
+        return lm
+    # fixed-point on the stiffness-shared fibre speed (a few passes suffice)
+    for _ in range(30):
+        vf = _shared_fiber_speed(params, curves, l, lm, activation, v)
+        lm_new = _solve_fiber_length(params, curves, l, activation, v_fixed=vf, guess=lm)
+        if np.max(np.abs(lm_new - lm) / params.optimal_fiber_length) < 1e-10:
+            lm = lm_new
+            break
+        lm = lm_new
+    return lm
+
+
+def _shared_fiber_speed(params, curves, l_mtu, lm, activation, v_mtu):
+    """OpenSim's stiffness-sharing estimate of the fibre speed (m/s)."""
+    lo = np.asarray(params.optimal_fiber_length, float)
+    F0 = np.asarray(params.max_isometric_force, float)
+    ls = np.asarray(params.tendon_slack_length, float)
+    h = _pen_height(params)
+    a = np.asarray(activation, float)
+    x = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
+    cos_a = x / lm
+    ln = lm / lo
+    # fibre stiffness along the tendon (OpenSim calcDFmATDlce * cos(alpha)), f_V taken as 1
+    fm = a * curves.active_force_length(ln) + curves.passive_force_length(ln)
+    dfm = F0 * (a * curves.active_force_length(ln, 1) + curves.passive_force_length(ln, 1)) / lo
+    dcos = h * h / (lm ** 3 * np.maximum(np.sqrt(np.maximum(1 - h * h / (lm * lm), 0)), 1e-300))
+    km_at = (dfm * cos_a + F0 * fm * dcos) * cos_a
+    kt = F0 * curves.tendon_force_length((l_mtu - x) / ls, 1) / ls
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(km_at + kt > 0, kt / (km_at + kt), 1.0)
+    return cos_a * share * v_mtu
+
+
+@dataclass
+class ContractionResult:
+    """Trajectory of :func:`integrate_contraction`; arrays (n_frames, n_muscles)."""
+
+    time: np.ndarray  # (n_frames,), s
+    excitation: np.ndarray
+    activation: np.ndarray
+    fiber_length: np.ndarray  # m
+    fiber_velocity: np.ndarray  # m/s (backward difference; 0 at frame 0)
+    tendon_force: np.ndarray  # N
+    passive_force: np.ndarray  # N along the tendon, f_PE F_max cos(alpha)
+
+
+def integrate_contraction(
+    params,
+    l_mtu,
+    time,
+    excitation,
+    *,
+    curves=None,
+    v_mtu=None,
+    a0=None,
+    fiber_length0=None,
+    rigid_tendon: bool = False,
+    tau_act=None,
+    tau_deact=None,
+    activation_form: str = "thelen",
+) -> ContractionResult:
+    """Integrate activation and contraction dynamics along a given l_MTU(t).
+
+    Parameters
+    ----------
+    params : MuscleParameters
+    l_mtu : (n_frames, n_muscles), m
+    time : (n_frames,), s
+    excitation : (n_frames, n_muscles) or (n_muscles,) or scalar
+        Zero-order hold: u[k] acts on [t_k, t_{k+1}).
+    curves : CurveSet, optional
+    v_mtu : (n_frames, n_muscles), m/s, optional
+        Only used with ``rigid_tendon`` (else the fibre speed follows from the
+        integrated fibre length); default a backward difference of l_mtu.
+    a0 : (n_muscles,), optional; default the minimum activation
+    fiber_length0 : (n_muscles,), m, optional; default isometric equilibrium at a0
+    rigid_tendon : bool
+        Fibre length from geometry (l_T = l_s), force from the Hill relations.
+    tau_act, tau_deact : overrides of the activation time constants (s)
+    activation_form : {"thelen", "constant"}, see :mod:`bonemech.muscle.activation`
+
+    Returns
+    -------
+    ContractionResult
+
+    Notes
+    -----
+    Activation is integrated exactly per step; the fibre length by backward
+    Euler with a[k+1] (first order in dt; at 100 Hz the tendon force differs
+    from a Radau solution by < 1% of F_max, tests/muscle/test_contraction.py).
+    """
+    validate(params)
+    curves = get_curves(params, curves)
+    l, v, t = check_lengths(params, l_mtu, v_mtu, time)
+    n_f, n_m = l.shape
+    u = np.broadcast_to(np.asarray(excitation, float), (n_f, n_m)) if np.ndim(excitation) < 2 else np.asarray(excitation, float)
+    check_frames_muscles("excitation", u, n_f, n_m)
+    ta, td = time_constants(params, tau_act, tau_deact)
+    a_min = np.asarray(params.minimum_activation, float)
+    a = np.empty((n_f, n_m))
+    a[0] = a_min if a0 is None else np.broadcast_to(np.asarray(a0, float), (n_m,))
+    dts = np.diff(t)
+    for k in range(n_f - 1):
+        a[k + 1] = activation_step(a[k], u[k], dts[k], ta, td, activation_form, a_min)
+
+    if rigid_tendon:
+        lm, _, vf = rigid_tendon_fiber_kinematics(params, l, v if v is not None else _backward_diff(l, t))
+        ff = fiber_forces(params, curves, lm, a, vf)
+        return ContractionResult(t, u, a, lm, vf, ff.active_along_tendon + ff.passive_along_tendon,
+                                 ff.passive_along_tendon)
+
+    lm = np.empty((n_f, n_m))
+    lm[0] = (
+        _solve_fiber_length(params, curves, l[0], a[0])
+        if fiber_length0 is None
+        else np.broadcast_to(np.asarray(fiber_length0, float), (n_m,))
+    )
+    for k in range(n_f - 1):  # sequential in time
+        guess = lm[k] if k == 0 else 2 * lm[k] - lm[k - 1]  # linear predictor
+        lm[k + 1] = _solve_fiber_length(
+            params, curves, l[k + 1], a[k + 1], lm_prev=lm[k], dt=dts[k], guess=guess
+        )
+    vf = _backward_diff(lm, t)
+    ff = fiber_forces(params, curves, lm, a, None, l)
+    return ContractionResult(t, u, a, lm, vf, ff.tendon_force, ff.passive_along_tendon)
+
+
+def _backward_diff(x, t):
+    d = np.zeros_like(x)
+    d[1:] = np.diff(x, axis=0) / np.diff(t)[:, None]
+    return d

@@ -1,0 +1,684 @@
+"""Hill-type muscle curves, evaluated exactly as OpenSim 4.6 evaluates them.
+
+Three curve families are provided, each a faithful re-implementation of the
+normalised curves of an OpenSim muscle class:
+
+``"degroote2016"``
+    ``DeGrooteFregly2016Muscle`` (De Groote et al. 2016, Ann Biomed Eng 44(10);
+    constants and the modifications to the published curves from
+    opensim-core ``OpenSim/Actuators/DeGrooteFregly2016Muscle.h``).
+``"thelen2003"``
+    ``Thelen2003Muscle`` (Thelen 2003, J Biomech Eng 125(1); opensim-core
+    ``OpenSim/Actuators/Thelen2003Muscle.cpp``: Gaussian active force-length,
+    exponential passive force-length, Thelen's force-velocity relation inverted in
+    closed form with OpenSim's linear extrapolation, exponential-then-linear tendon).
+``"millard2012"``
+    ``Millard2012EquilibriumMuscle`` / ``Millard2012AccelerationMuscle`` (Millard
+    et al. 2013, J Biomech Eng 135(2)): OpenSim's ``SmoothSegmentedFunction``
+    curves, quintic Bezier segments whose control points are built from the
+    curve parameters (opensim-core ``OpenSim/Common/SmoothSegmentedFunctionFactory.cpp``,
+    ``OpenSim/Common/SegmentedQuinticBezierToolkit.cpp`` and the curve classes in
+    ``OpenSim/Actuators``), with linear extrapolation outside the curve's domain.
+
+The deprecated ``Schutte1993Muscle_Deprecated`` and ``Delp1990Muscle_Deprecated``
+classes use spline curves stored in the file; bonemech maps them to
+``"thelen2003"`` with Thelen's default parameters (an approximation: their
+curves are not reproduced).
+
+Shapes and units
+----------------
+Every curve method is elementwise and broadcasts over arrays whose **last axis
+is muscles**: typically ``(n_frames, n_muscles)``, or ``(n_muscles,)``; a
+scalar is broadcast to every muscle. All inputs and outputs are normalised
+(dimensionless):
+
+* ``lm_norm``: fibre length / ``optimal_fiber_length``;
+* ``v_norm``: fibre lengthening velocity / (``max_contraction_velocity`` *
+  ``optimal_fiber_length``), negative when shortening (OpenSim's sign);
+* ``lt_norm``: tendon length / ``tendon_slack_length``;
+* forces: force / ``max_isometric_force``.
+
+``curve_parameters`` layout
+---------------------------
+``MuscleParameters.curve_parameters[i]`` is one dict per muscle with the
+curve-related properties the .osim file gives for that muscle. Key names are
+the XML tag names; values are floats (``bool`` for OpenSim booleans); one
+nested dict per curve sub-element. A key absent from a dict means "OpenSim's
+default" (given below; for Millard's optional curve parameters the default is
+what OpenSim computes). :func:`curve_parameters_from_xml` builds the dict from
+the muscle's XML element.
+
+Thelen2003Muscle::
+
+    {"FmaxTendonStrain": 0.033,        # default 0.04
+     "FmaxMuscleStrain": 0.6,          # default 0.6
+     "KshapeActive": 0.5,              # default 0.45
+     "KshapePassive": 4.0,             # default 5.0
+     "Af": 0.3,                        # default 0.25
+     "Flen": 1.8,                      # default 1.4
+     "fv_linear_extrap_threshold": 0.95,        # default 0.95
+     "maximum_pennation_angle": 1.4706289}      # rad, default acos(0.1)
+
+Millard2012EquilibriumMuscle (and Millard2012AccelerationMuscle)::
+
+    {"ActiveForceLengthCurve": {
+         "min_norm_active_fiber_length": 0.4441,   # defaults as in OpenSim 4.6
+         "transition_norm_fiber_length": 0.73,
+         "max_norm_active_fiber_length": 1.8123,
+         "shallow_ascending_slope": 0.8616,
+         "minimum_value": 0.1},
+     "ForceVelocityCurve": {
+         "concentric_slope_at_vmax": 0.0,
+         "concentric_slope_near_vmax": 0.25,
+         "isometric_slope": 5.0,
+         "eccentric_slope_at_vmax": 0.0,
+         "eccentric_slope_near_vmax": 0.15,
+         "max_eccentric_velocity_force_multiplier": 1.4,
+         "concentric_curviness": 0.6,
+         "eccentric_curviness": 0.9},
+     "FiberForceLengthCurve": {
+         "strain_at_zero_force": 0.0,
+         "strain_at_one_norm_force": 0.7,
+         "stiffness_at_low_force": ...,      # optional: computed by OpenSim if absent
+         "stiffness_at_one_norm_force": ..., # optional
+         "curviness": ...},                  # optional
+     "TendonForceLengthCurve": {
+         "strain_at_one_norm_force": 0.049,
+         "stiffness_at_one_norm_force": ..., # optional
+         "norm_force_at_toe_end": ...,       # optional
+         "curviness": ...},                  # optional
+     "fiber_damping": 0.1,                   # Millard2012EquilibriumMuscle, default 0.1
+     "maximum_pennation_angle": 1.4706289}   # rad, default acos(0.1)
+
+DeGrooteFregly2016Muscle::
+
+    {"active_force_width_scale": 1.0,               # default 1.0
+     "passive_fiber_strain_at_one_norm_force": 0.6, # default 0.6
+     "tendon_strain_at_one_norm_force": 0.049,      # default 0.049
+     "fiber_damping": 0.0,                          # default 0.0
+     "ignore_passive_fiber_force": False}           # default False
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from bonemech.errors import DataError, ModelError
+
+__all__ = [
+    "FAMILIES",
+    "CurveSet",
+    "curves_for",
+    "default_family",
+    "curve_parameters_from_xml",
+]
+
+#: Known curve family names.
+FAMILIES = ("thelen2003", "millard2012", "degroote2016")
+
+_CLASS_TO_FAMILY = {
+    "Thelen2003Muscle": "thelen2003",
+    "Millard2012EquilibriumMuscle": "millard2012",
+    "Millard2012AccelerationMuscle": "millard2012",
+    "DeGrooteFregly2016Muscle": "degroote2016",
+    # Deprecated spline-curve muscles: approximated by Thelen's curves.
+    "Schutte1993Muscle_Deprecated": "thelen2003",
+    "Delp1990Muscle_Deprecated": "thelen2003",
+}
+
+# ---------------------------------------------------------------------------
+# XML -> curve_parameters
+# ---------------------------------------------------------------------------
+
+_THELEN_KEYS = (
+    "FmaxTendonStrain",
+    "FmaxMuscleStrain",
+    "KshapeActive",
+    "KshapePassive",
+    "Af",
+    "Flen",
+    "fv_linear_extrap_threshold",
+    "maximum_pennation_angle",
+)
+_MILLARD_CURVE_KEYS = {
+    "ActiveForceLengthCurve": (
+        "min_norm_active_fiber_length",
+        "transition_norm_fiber_length",
+        "max_norm_active_fiber_length",
+        "shallow_ascending_slope",
+        "minimum_value",
+    ),
+    "ForceVelocityCurve": (
+        "concentric_slope_at_vmax",
+        "concentric_slope_near_vmax",
+        "isometric_slope",
+        "eccentric_slope_at_vmax",
+        "eccentric_slope_near_vmax",
+        "max_eccentric_velocity_force_multiplier",
+        "concentric_curviness",
+        "eccentric_curviness",
+    ),
+    "FiberForceLengthCurve": (
+        "strain_at_zero_force",
+        "strain_at_one_norm_force",
+        "stiffness_at_low_force",
+        "stiffness_at_one_norm_force",
+        "curviness",
+    ),
+    "TendonForceLengthCurve": (
+        "strain_at_one_norm_force",
+        "stiffness_at_one_norm_force",
+        "norm_force_at_toe_end",
+        "curviness",
+    ),
+}
+_MILLARD_KEYS = ("fiber_damping", "maximum_pennation_angle")
+_DEGROOTE_KEYS = (
+    "active_force_width_scale",
+    "passive_fiber_strain_at_one_norm_force",
+    "tendon_strain_at_one_norm_force",
+    "fiber_damping",
+    "ignore_passive_fiber_force",
+)
+_BOOL_KEYS = {"ignore_passive_fiber_force"}
+
+
+def _xml_value(node, key):
+    text = node.text
+    where = node.describe() if hasattr(node, "describe") else f"<{node.tag}>"
+    if key in _BOOL_KEYS:
+        low = text.strip().lower()
+        if low not in ("true", "false"):
+            raise ModelError(f"{where}: expected 'true' or 'false', found {text!r}; fix the value")
+        return low == "true"
+    try:
+        return float(text)
+    except ValueError:
+        raise ModelError(f"{where}: expected a number, found {text!r}; fix the value") from None
+
+
+def _read_keys(node, keys) -> dict:
+    out = {}
+    for key in keys:
+        child = node.find(key)
+        if child is not None and child.text != "":
+            out[key] = _xml_value(child, key)
+    return out
+
+
+def curve_parameters_from_xml(muscle_node) -> dict:
+    """Curve parameters of one muscle from its XML element.
+
+    Parameters
+    ----------
+    muscle_node : bonemech.io.xml.Node
+        The muscle's element, e.g. ``<Thelen2003Muscle name="...">``.
+
+    Returns
+    -------
+    dict
+        The muscle's curve parameters in the layout of this module's docstring:
+        only the keys the file gives (absent keys mean OpenSim's default).
+        Classes without curve parameters give ``{}``.
+    """
+    tag = muscle_node.tag
+    family = _CLASS_TO_FAMILY.get(tag)
+    if tag in ("Schutte1993Muscle_Deprecated", "Delp1990Muscle_Deprecated"):
+        return {}
+    if family == "thelen2003":
+        return _read_keys(muscle_node, _THELEN_KEYS)
+    if family == "degroote2016":
+        return _read_keys(muscle_node, _DEGROOTE_KEYS)
+    if family == "millard2012":
+        out = _read_keys(muscle_node, _MILLARD_KEYS)
+        for curve, keys in _MILLARD_CURVE_KEYS.items():
+            sub = muscle_node.find(curve)
+            out[curve] = {} if sub is None else _read_keys(sub, keys)
+        return out
+    return {}
+
+
+# ---------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------
+
+
+def _param(dicts: Sequence[dict], key: str, default: float, names, family: str) -> np.ndarray:
+    """One parameter over a group of muscles as an array, with OpenSim's default."""
+    vals = []
+    for d, name in zip(dicts, names):
+        v = d.get(key, default) if d else default
+        try:
+            vals.append(float(v))
+        except (TypeError, ValueError):
+            raise ModelError(
+                f"muscle {name!r}: curve parameter {key!r} of family {family!r} must be a number, "
+                f"found {v!r}; fix curve_parameters"
+            ) from None
+    return np.asarray(vals, dtype=float)
+
+
+def _check_deriv(deriv, allowed=(0, 1)) -> int:
+    if deriv not in allowed:
+        raise DataError(f"argument deriv: expected one of {allowed}, found {deriv!r}")
+    return int(deriv)
+
+
+# ---------------------------------------------------------------------------
+# De Groote-Fregly 2016
+# ---------------------------------------------------------------------------
+
+# Active force-length: three Gaussian-like terms (b1, b2, b3, b4 per term), values
+# of DeGrooteFregly2016Muscle.h (b11 adjusted there so that f(1) = 1).
+_DG_B = np.array(
+    [
+        [0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465],
+        [0.433004984392647, 0.716775413397760, -0.029947116970696, 0.200356847296188],
+        [0.1, 1.0, 0.353553390593274, 0.0],
+    ]
+)
+_DG_KPE = 4.0  # passive exponential shape factor
+_DG_C1, _DG_C2, _DG_C3 = 0.200, 1.0, 0.200  # tendon curve (c2 = 1, c3 = 0.2 as OpenSim)
+# Force-velocity, d1 and d4 re-solved in OpenSim so that f(-1) = 0 and f(0) = 1.
+_DG_D1, _DG_D2, _DG_D3, _DG_D4 = -0.3211346127989808, -8.149, -0.374, 0.8825327733249912
+_DG_MIN_NORM_FIBER_LENGTH = 0.2
+_DG_MAX_NORM_FIBER_LENGTH = 1.8
+
+
+class _DeGroote:
+    """De Groote-Fregly 2016 curves for a group of muscles (arrays over the group)."""
+
+    name = "degroote2016"
+
+    def __init__(self, dicts, names):
+        p = lambda k, d: _param(dicts, k, d, names, self.name)
+        self.width_scale = p("active_force_width_scale", 1.0)
+        self.e0 = p("passive_fiber_strain_at_one_norm_force", 0.6)
+        self.tendon_strain = p("tendon_strain_at_one_norm_force", 0.049)
+        self.fiber_damping = p("fiber_damping", 0.0)
+        self.ignore_passive = np.array([bool(d.get("ignore_passive_fiber_force", False)) for d in dicts])
+        for arr, key in ((self.width_scale, "active_force_width_scale"),
+                         (self.e0, "passive_fiber_strain_at_one_norm_force"),
+                         (self.tendon_strain, "tendon_strain_at_one_norm_force")):
+            bad = np.flatnonzero(~(arr > 0))
+            if bad.size:
+                i = bad[0]
+                raise ModelError(
+                    f"muscle {names[i]!r}: {key} must be > 0, found {arr[i]}; fix the model file"
+                )
+        # kT from the strain at one normalised force (DeGrooteFregly2016Muscle.cpp).
+        self.kT = np.log((1.0 + _DG_C3) / _DG_C1) / (1.0 + self.tendon_strain - _DG_C2)
+
+    def active_force_length(self, x, deriv):
+        s = self.width_scale
+        xs = (x - 1.0) / s + 1.0
+        out = 0.0
+        for b1, b2, b3, b4 in _DG_B:
+            den = b3 + b4 * xs
+            g = b1 * np.exp(-0.5 * (xs - b2) ** 2 / den**2)
+            out = out + (g if deriv == 0 else g * (b2 - xs) * (b3 + b2 * b4) / den**3)
+        return out if deriv == 0 else out / s
+
+    def passive_force_length(self, x, deriv):
+        e0, k = self.e0, _DG_KPE
+        offset = np.exp(k * (_DG_MIN_NORM_FIBER_LENGTH - 1.0) / e0)
+        denom = np.exp(k) - offset
+        ex = np.exp(k * (x - 1.0) / e0)
+        out = (ex - offset) / denom if deriv == 0 else k * ex / (e0 * denom)
+        return np.where(self.ignore_passive, 0.0, out)
+
+    def force_velocity(self, v, deriv, activation):
+        t = _DG_D2 * v + _DG_D3
+        r = np.sqrt(t * t + 1.0)
+        if deriv == 0:
+            return _DG_D1 * np.log(t + r) + _DG_D4
+        return _DG_D1 * _DG_D2 / r
+
+    def force_velocity_inverse(self, fv, activation):
+        return (np.sinh((fv - _DG_D4) / _DG_D1) - _DG_D3) / _DG_D2
+
+    def tendon_force_length(self, lt, deriv):
+        e = _DG_C1 * np.exp(self.kT * (lt - _DG_C2))
+        return e - _DG_C3 if deriv == 0 else self.kT * e
+
+    def tendon_force_length_inverse(self, ft):
+        return np.log((ft + _DG_C3) / _DG_C1) / self.kT + _DG_C2
+
+    def min_norm_fiber_length(self):
+        return np.full(self.kT.shape, _DG_MIN_NORM_FIBER_LENGTH)
+
+
+# ---------------------------------------------------------------------------
+# Thelen 2003
+# ---------------------------------------------------------------------------
+
+# Tendon toe region (Thelen2003Muscle.cpp calcfse): kToe = 3, Ftoe = 0.33; the toe
+# strain and linear stiffness are the exact values behind Thelen's rounded 0.609*e0.
+_TH_KTOE = 3.0
+_TH_FTOE = 0.33
+_E3 = math.exp(3.0)
+_TH_ETOE_FACTOR = 99.0 * _E3 / (166.0 * _E3 - 67.0)  # eToe = factor * e0
+
+
+class _Thelen:
+    """Thelen 2003 curves as OpenSim's Thelen2003Muscle evaluates them."""
+
+    name = "thelen2003"
+
+    def __init__(self, dicts, names):
+        p = lambda k, d: _param(dicts, k, d, names, self.name)
+        self.e0_tendon = p("FmaxTendonStrain", 0.04)
+        self.e0_muscle = p("FmaxMuscleStrain", 0.6)
+        self.k_active = p("KshapeActive", 0.45)
+        self.k_passive = p("KshapePassive", 5.0)
+        self.af = p("Af", 0.25)
+        self.flen = p("Flen", 1.4)
+        self.fv_thresh = p("fv_linear_extrap_threshold", 0.95)
+        # The checks of Thelen2003Muscle::extendFinalizeFromProperties.
+        checks = (
+            (self.e0_tendon > 0, "FmaxTendonStrain", "> 0"),
+            (self.e0_muscle > 0, "FmaxMuscleStrain", "> 0"),
+            (self.k_active > 0, "KshapeActive", "> 0"),
+            (self.k_passive > 0, "KshapePassive", "> 0"),
+            (self.af > 0, "Af", "> 0"),
+            (self.flen > 1.0, "Flen", "> 1"),
+            (self.fv_thresh > 1.0 / self.flen, "fv_linear_extrap_threshold", "> 1/Flen"),
+        )
+        for ok, key, what in checks:
+            bad = np.flatnonzero(~ok)
+            if bad.size:
+                i = bad[0]
+                val = getattr(self, {
+                    "FmaxTendonStrain": "e0_tendon", "FmaxMuscleStrain": "e0_muscle",
+                    "KshapeActive": "k_active", "KshapePassive": "k_passive", "Af": "af",
+                    "Flen": "flen", "fv_linear_extrap_threshold": "fv_thresh"}[key])[i]
+                raise ModelError(
+                    f"muscle {names[i]!r}: Thelen2003Muscle {key} must be {what}, found {val}; "
+                    f"fix the model file"
+                )
+        self.e_toe = _TH_ETOE_FACTOR * self.e0_tendon
+        self.k_lin = 0.67 / (self.e0_tendon - self.e_toe)
+
+    # force-length -----------------------------------------------------------
+    def active_force_length(self, x, deriv):
+        d = x - 1.0
+        g = np.exp(-d * d / self.k_active)
+        return g if deriv == 0 else -2.0 * d / self.k_active * g
+
+    def passive_force_length(self, x, deriv):
+        kpe, e0 = self.k_passive, self.e0_muscle
+        ex = np.exp(kpe * (x - 1.0) / e0)
+        val = (ex - 1.0) / (np.exp(kpe) - 1.0) if deriv == 0 else kpe / e0 * ex / (np.exp(kpe) - 1.0)
+        return np.where(x > 1.0, val, 0.0)
+
+    # tendon -----------------------------------------------------------------
+    def tendon_force_length(self, lt, deriv):
+        x = lt - 1.0
+        et, kl = self.e_toe, self.k_lin
+        c = _TH_FTOE / (math.exp(_TH_KTOE) - 1.0)
+        ex = np.exp(_TH_KTOE * np.minimum(x, et) / et)
+        if deriv == 0:
+            toe, lin = c * (ex - 1.0), kl * (x - et) + _TH_FTOE
+        else:
+            toe, lin = c * _TH_KTOE / et * ex, kl + 0.0 * x
+        return np.where(x > et, lin, np.where(x > 0.0, toe, 0.0))
+
+    def tendon_force_length_inverse(self, ft):
+        # Inverse of calcfse; zero or negative force gives the slack length (strain 0).
+        et, kl = self.e_toe, self.k_lin
+        c = _TH_FTOE / (math.exp(_TH_KTOE) - 1.0)
+        f_toe = np.clip(ft, 0.0, _TH_FTOE)
+        x_toe = et / _TH_KTOE * np.log1p(f_toe / c)
+        x_lin = et + (ft - _TH_FTOE) / kl
+        return 1.0 + np.where(ft > _TH_FTOE, x_lin, x_toe)
+
+    # force-velocity ---------------------------------------------------------
+    # OpenSim defines Thelen's relation as fibre velocity from force (calcdlceN):
+    # v = k (fv - 1) / B(fv), k = 0.25 + 0.75 a, with B = 1 + fv/Af when shortening
+    # and B = (2 + 2/Af) (Flen - fv) / (Flen - 1) when lengthening, extended linearly
+    # for fv <= 0 and fv >= thresh*Flen. a*fal cancels in the normalised form.
+    def _k(self, activation):
+        return 0.25 + 0.75 * activation
+
+    def _ecc_limit(self, k):
+        """(fv1, v1, dv/dfv at fv1) at the start of the eccentric extrapolation."""
+        af, flen = self.af, self.flen
+        c = 2.0 + 2.0 / af
+        fv1 = self.fv_thresh * flen
+        B = c * (flen - fv1) / (flen - 1.0)
+        dB = -c / (flen - 1.0)
+        v1 = k * (fv1 - 1.0) / B
+        slope = k / B - k * (fv1 - 1.0) / B**2 * dB
+        return fv1, v1, slope
+
+    def force_velocity_inverse(self, fv, activation):
+        af, flen = self.af, self.flen
+        k = self._k(activation)
+        c = 2.0 + 2.0 / af
+        fv1, v1, s1 = self._ecc_limit(k)
+        s0 = k * (1.0 + 1.0 / af)  # slope at fv = 0 (B = 1, dB = 1/Af)
+        fc = np.clip(fv, 0.0, 1.0)
+        v_con = k * (fc - 1.0) / (1.0 + fc / af)
+        fe = np.clip(fv, 1.0, fv1)
+        v_ecc = k * (fe - 1.0) * (flen - 1.0) / (c * (flen - fe))
+        return np.where(fv <= 0.0, -k + s0 * fv,
+                        np.where(fv <= 1.0, v_con,
+                                 np.where(fv < fv1, v_ecc, v1 + s1 * (fv - fv1))))
+
+    def force_velocity(self, v, deriv, activation):
+        af, flen = self.af, self.flen
+        k = self._k(activation)
+        c = 2.0 + 2.0 / af
+        L = flen - 1.0
+        fv1, v1, s1 = self._ecc_limit(k)
+        # Shortening branch, v in (-k, 0]; OpenSim's calcfvInv clamps fv at 0 below.
+        vc = np.clip(v, -k, 0.0)
+        dc = k - vc / af
+        # Lengthening branch, v in (0, v1).
+        ve = np.clip(v, 0.0, v1)
+        de = k * L + c * ve
+        if deriv == 0:
+            con = (k + vc) / dc
+            ecc = (c * flen * ve + k * L) / de
+            ext = fv1 + (v - v1) / s1
+            low = 0.0
+        else:
+            con = k * (1.0 + 1.0 / af) / dc**2
+            ecc = c * k * L * L / de**2
+            ext = 1.0 / s1 + 0.0 * v
+            low = 0.0
+        return np.where(v <= -k, low,
+                        np.where(v <= 0.0, con, np.where(v < v1, ecc, ext)))
+
+    def min_norm_fiber_length(self):
+        return np.zeros(self.af.shape)
+
+
+# ---------------------------------------------------------------------------
+# CurveSet
+# ---------------------------------------------------------------------------
+
+
+def default_family(model_class: str) -> str:
+    """Curve family of an OpenSim muscle class (see :data:`FAMILIES`).
+
+    Raises
+    ------
+    ModelError
+        If the class has no curve family.
+    """
+    try:
+        return _CLASS_TO_FAMILY[model_class]
+    except KeyError:
+        raise ModelError(
+            f"muscle class {model_class!r} has no curve family; known classes: "
+            f"{', '.join(_CLASS_TO_FAMILY)}; pass family= one of {', '.join(FAMILIES)}"
+        ) from None
+
+
+_FAMILY_CLASSES: dict = {"degroote2016": _DeGroote, "thelen2003": _Thelen}
+
+
+class CurveSet:
+    """The normalised curves of every muscle of a :class:`MuscleParameters`.
+
+    Muscles may mix families. Every method is elementwise and broadcasts over
+    arrays whose last axis is muscles (shape ``(..., n_muscles)``; a scalar or a
+    last axis of length 1 is broadcast to all muscles).
+
+    Attributes
+    ----------
+    family : tuple of str
+        Curve family of each muscle.
+    names : tuple of str
+        Muscle names.
+    """
+
+    def __init__(self, params, family: Sequence[str]):
+        self.names = tuple(params.names)
+        self.family = tuple(family)
+        n = len(self.names)
+        cps = params.curve_parameters if params.curve_parameters else ({},) * n
+        if len(cps) != n:
+            raise ModelError(
+                f"curve_parameters has {len(cps)} entries but the model has {n} muscles; "
+                f"give one dict per muscle"
+            )
+        self._groups = []
+        for fam in FAMILIES:
+            idx = np.array([i for i, f in enumerate(self.family) if f == fam], dtype=int)
+            if idx.size == 0:
+                continue
+            impl = _FAMILY_CLASSES[fam](
+                [dict(cps[i] or {}) for i in idx], [self.names[i] for i in idx]
+            )
+            self._groups.append((idx, impl))
+
+    @property
+    def n_muscles(self) -> int:
+        return len(self.names)
+
+    # -- plumbing -------------------------------------------------------------
+    def _prep(self, x, argname):
+        a = np.asarray(x, dtype=float)
+        n = self.n_muscles
+        if a.ndim == 0:
+            a = np.broadcast_to(a, (n,))
+        elif a.shape[-1] not in (1, n):
+            raise DataError(
+                f"argument {argname}: last axis must be muscles (length {n}), found shape {a.shape}"
+            )
+        return np.broadcast_to(a, a.shape[:-1] + (n,))
+
+    def _apply(self, method, x, argname, *args, extra=None):
+        a = self._prep(x, argname)
+        act = None
+        if extra is not None:
+            act = np.broadcast_to(self._prep(extra, "activation"), a.shape) if np.ndim(extra) else extra
+        out = np.empty(a.shape)
+        for idx, impl in self._groups:
+            xi = a[..., idx]
+            if extra is not None:
+                ai = act[..., idx] if np.ndim(act) else act
+                res = getattr(impl, method)(xi, *args, ai)
+            else:
+                res = getattr(impl, method)(xi, *args)
+            out[..., idx] = res
+        return out
+
+    # -- curves ---------------------------------------------------------------
+    def active_force_length(self, lm_norm, deriv: int = 0) -> np.ndarray:
+        """Active force-length multiplier f_L(lm_norm) or its derivative d f_L / d lm_norm."""
+        return self._apply("active_force_length", lm_norm, "lm_norm", _check_deriv(deriv))
+
+    def passive_force_length(self, lm_norm, deriv: int = 0) -> np.ndarray:
+        """Passive fibre force / max isometric force, or its derivative in lm_norm."""
+        return self._apply("passive_force_length", lm_norm, "lm_norm", _check_deriv(deriv))
+
+    def force_velocity(self, v_norm, deriv: int = 0, activation=1.0) -> np.ndarray:
+        """Force-velocity multiplier f_V(v_norm) or d f_V / d v_norm.
+
+        ``activation`` (broadcast like ``v_norm``) matters only for
+        ``"thelen2003"``, whose relation scales the maximum velocity by
+        ``0.25 + 0.75 a``; 1.0 is what OpenSim's static optimization uses
+        (``calcInextensibleTendonActiveFiberForce`` at activation 1).
+        """
+        return self._apply("force_velocity", v_norm, "v_norm", _check_deriv(deriv), extra=activation)
+
+    def force_velocity_inverse(self, fv, activation=1.0) -> np.ndarray:
+        """Normalised fibre velocity giving the force-velocity multiplier ``fv``."""
+        return self._apply("force_velocity_inverse", fv, "fv", extra=activation)
+
+    def tendon_force_length(self, lt_norm, deriv: int = 0) -> np.ndarray:
+        """Tendon force / max isometric force at lt_norm, or its derivative in lt_norm."""
+        return self._apply("tendon_force_length", lt_norm, "lt_norm", _check_deriv(deriv))
+
+    def tendon_force_length_inverse(self, ft) -> np.ndarray:
+        """Normalised tendon length carrying normalised force ``ft``."""
+        return self._apply("tendon_force_length_inverse", ft, "ft")
+
+    def min_norm_fiber_length(self) -> np.ndarray:
+        """Family lower bound on normalised fibre length, shape (n_muscles,).
+
+        Millard: ``min_norm_active_fiber_length`` (OpenSim clamps the fibre
+        there); De Groote: 0.2; Thelen: 0 (only the pennation clamp applies).
+        """
+        out = np.zeros(self.n_muscles)
+        for idx, impl in self._groups:
+            out[idx] = impl.min_norm_fiber_length()
+        return out
+
+    def __repr__(self) -> str:
+        counts = {f: self.family.count(f) for f in FAMILIES if f in self.family}
+        return f"CurveSet({self.n_muscles} muscles: {counts})"
+
+
+def curves_for(params, family: str | Sequence[str] | None = None) -> CurveSet:
+    """Build the :class:`CurveSet` of a model's muscles.
+
+    Parameters
+    ----------
+    params : MuscleParameters
+        Muscle parameters (``model_class`` and ``curve_parameters`` are used).
+    family : str, sequence of str or None
+        None: each muscle's family from its ``model_class`` (Thelen2003Muscle ->
+        "thelen2003", Millard2012EquilibriumMuscle/Millard2012AccelerationMuscle
+        -> "millard2012", DeGrooteFregly2016Muscle -> "degroote2016"; the
+        deprecated Schutte1993Muscle_Deprecated and Delp1990Muscle_Deprecated
+        -> "thelen2003" with Thelen's default parameters, an approximation).
+        A family name applies to all muscles; a sequence gives one per muscle.
+        Parameters of another family that the dict does not hold take that
+        family's OpenSim defaults.
+
+    Raises
+    ------
+    ModelError
+        Unknown family name or muscle class, wrong number of families,
+        or invalid curve parameters.
+    """
+    n = params.n_muscles
+    if family is None:
+        fams = []
+        for name, cls in zip(params.names, params.model_class):
+            try:
+                fams.append(default_family(cls))
+            except ModelError as exc:
+                raise ModelError(f"muscle {name!r}: {exc}") from None
+    elif isinstance(family, str):
+        fams = [family] * n
+    else:
+        fams = list(family)
+        if len(fams) != n:
+            raise ModelError(
+                f"argument family: expected {n} family names (one per muscle), found {len(fams)}"
+            )
+    for name, f in zip(params.names, fams):
+        if f not in FAMILIES:
+            raise ModelError(
+                f"muscle {name!r}: unknown curve family {f!r}; known families: {', '.join(FAMILIES)}"
+            )
+    return CurveSet(params, fams)
