@@ -305,6 +305,21 @@ class ExternalLoads:
         return tuple(out)
 
 
+# Characters OpenSim's Component::finalizeFromProperties refuses in a name.
+_INVALID_NAME_CHARS = "\\*+ \t\n/"
+
+
+def check_opensim_name(name: str, what: str) -> None:
+    """DataError if ``name`` is empty or holds a character OpenSim rejects in component names."""
+    bad = sorted({c for c in name if c in _INVALID_NAME_CHARS})
+    if not name or bad:
+        raise DataError(
+            f"{what} name {name!r} is not a valid OpenSim name"
+            + (f" (contains {bad})" if bad else " (empty)")
+            + "; OpenSim rejects spaces, tabs, newlines and the characters \\ * + /; use e.g. underscores"
+        )
+
+
 def _text(node: Node, tag: str, default: str = "") -> str:
     v = node.findtext(tag)
     return default if v is None else v.strip()
@@ -451,6 +466,8 @@ def write_external_loads(
     """
     p = Path(path)
     folder = p.parent
+    for f in loads.forces:
+        check_opensim_name(f.name, f"{p}: ExternalForce")
     if datafile is None and loads.datafile is None:
         datafile = folder / f"{p.stem}_data.mot"
     if datafile is not None:

@@ -837,39 +837,37 @@ def function_from_xml(node) -> Function:
     parser = _PARSERS.get(node.tag)
     if parser is not None:
         return parser(node)
+    supported = ", ".join(SUPPORTED_TYPES)
+    if _is_object_tag(node.tag):
+        # An object element (OpenSim class names are CamelCase) of a type we lack.
+        raise ModelError(
+            f"{node.describe()}: unknown function type '{node.tag}'; supported types: {supported}"
+        )
+    # A property wrapper (lower-case tag, the 3.x layout) around one function element.
     kids = list(node.children)
-    if len(kids) == 1:
-        only = kids[0]
-        if only.tag in _PARSERS:
-            return _PARSERS[only.tag](only)
+    if len(kids) != 1:
+        found = ", ".join(f"<{c.tag}>" for c in kids) or "none"
         raise ModelError(
-            f"{only.describe()}: unknown function type '{only.tag}'"
-            f"{' (name ' + repr(only.name) + ')' if only.name else ''}; "
-            f"supported types: {', '.join(SUPPORTED_TYPES)}"
+            f"{node.describe()}: expected {'exactly ' if kids else ''}one function element "
+            f"inside (one of {supported}), found {len(kids) or 'none'}"
+            f"{' (' + found + ')' if kids else ''}"
         )
-    known = [c for c in kids if c.tag in _PARSERS]
-    if len(known) == 1 and len(kids) == 1:
-        return _PARSERS[known[0].tag](known[0])
-    if not kids:
-        if node.tag[:1].isupper():
-            # Looks like a function element of a type we do not know.
-            raise ModelError(
-                f"{node.describe()}: unknown function type '{node.tag}'; "
-                f"supported types: {', '.join(SUPPORTED_TYPES)}"
-            )
+    only = kids[0]
+    if only.tag in _PARSERS:
+        return _PARSERS[only.tag](only)
+    if _is_object_tag(only.tag):
         raise ModelError(
-            f"{node.describe()}: expected one function element inside (one of "
-            f"{', '.join(SUPPORTED_TYPES)}), found none"
-        )
-    if node.tag[:1].isupper() and not known:
-        raise ModelError(
-            f"{node.describe()}: unknown function type '{node.tag}'; "
-            f"supported types: {', '.join(SUPPORTED_TYPES)}"
+            f"{only.describe()}: unknown function type '{only.tag}'; supported types: {supported}"
         )
     raise ModelError(
-        f"{node.describe()}: expected exactly one function element inside, found "
-        f"{len(kids)} elements ({', '.join('<' + c.tag + '>' for c in kids)})"
+        f"{node.describe()}: expected one function element inside (one of {supported}), "
+        f"found <{only.tag}> ({only.where()})"
     )
+
+
+def _is_object_tag(tag: str) -> bool:
+    """OpenSim object (class) elements start upper-case; properties are lower_case."""
+    return tag[:1].isupper()
 
 
 SUPPORTED_TYPES = tuple(sorted(_PARSERS))

@@ -9,9 +9,9 @@ the tendon force ``F_T = F_max f_T(l_T / l_s)`` equals the fibre force along the
 tendon ``F_max (a f_L(l_M / l_o) f_V(v_M / (v_max l_o)) + f_PE(l_M / l_o)) cos(alpha)``,
 with the fixed-height pennation model ``l_M sin(alpha) = l_o sin(alpha_o)`` and
 ``l_MTU = l_T + l_M cos(alpha)`` (OpenSim's MuscleFixedWidthPennationModel).
-For Thelen2003Muscle the force-velocity curve is activation dependent: Thelen
-(2003, eq. 6) scales the velocity by (0.25 + 0.75 a), so
-``f_V(a, v) = f_V(v / (0.25 + 0.75 a))`` (OpenSim ``Thelen2003Muscle::calcdlceN``).
+For Thelen2003Muscle the force-velocity curve is activation dependent (Thelen
+2003, eq. 6 scales the velocity by 0.25 + 0.75 a); the activation is passed to
+``curves.force_velocity`` for that.
 
 State: the fibre length. Integrating it by backward Euler makes each step one
 scalar equation per muscle, ``F_T(l_M) = F_M(l_M, (l_M - l_M_prev) / dt) cos(alpha)``,
@@ -79,12 +79,6 @@ def _pen_height(params) -> np.ndarray:
     )
 
 
-def _fv_scale(params, activation) -> np.ndarray:
-    """Thelen's activation-dependent velocity scale (0.25 + 0.75 a); 1 for other classes."""
-    is_thelen = np.array([c.startswith("Thelen2003Muscle") for c in params.model_class])
-    return np.where(is_thelen, 0.25 + 0.75 * np.asarray(activation, float), 1.0)
-
-
 def check_lengths(params, l_mtu, v_mtu=None, time=None):
     """Validate shapes; return float arrays (l_mtu, v_mtu or None, time or None)."""
     l = np.asarray(l_mtu, dtype=float)
@@ -145,7 +139,7 @@ def fiber_forces(params, curves, lm, activation, v_fiber=None, l_mtu=None) -> Fi
         fv = np.ones_like(ln)
     else:
         vn = v_fiber / (np.asarray(params.max_contraction_velocity, float) * lo)
-        fv = curves.force_velocity(vn / _fv_scale(params, activation))
+        fv = curves.force_velocity(vn, 0, activation)
     fpe = curves.passive_force_length(ln)
     cap = F0 * fl * fv * cos_a
     if l_mtu is None:
@@ -176,7 +170,6 @@ def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None
     shape = np.broadcast_shapes(np.shape(l_mtu), np.shape(a))
     l_mtu = np.broadcast_to(l_mtu, shape)
     a = np.broadcast_to(a, shape)
-    sc = _fv_scale(params, a)
 
     lm_hi, _, _ = rigid_tendon_fiber_kinematics(params, l_mtu)
     lm_hi = np.maximum(lm_hi, 1e-3 * lo) * (1 + 1e-12)
@@ -197,11 +190,11 @@ def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None
         fl, dfl = curves.active_force_length(ln), curves.active_force_length(ln, deriv=1)
         fpe, dfpe = curves.passive_force_length(ln), curves.passive_force_length(ln, deriv=1)
         if lm_prev is not None:
-            vn = (lm - lm_prev) / (dt * vmax_lo * sc)
-            fv, dfv = curves.force_velocity(vn), curves.force_velocity(vn, deriv=1)
-            dvn = 1.0 / (dt * vmax_lo * sc)
+            vn = (lm - lm_prev) / (dt * vmax_lo)
+            fv, dfv = curves.force_velocity(vn, 0, a), curves.force_velocity(vn, 1, a)
+            dvn = 1.0 / (dt * vmax_lo)
         elif v_fixed is not None:
-            fv, dfv, dvn = curves.force_velocity(v_fixed / (vmax_lo * sc)), 0.0, 0.0
+            fv, dfv, dvn = curves.force_velocity(v_fixed / vmax_lo, 0, a), 0.0, 0.0
         else:
             fv, dfv, dvn = 1.0, 0.0, 0.0
         fm = a * fl * fv + fpe
@@ -254,9 +247,10 @@ def equilibrium_fiber_length(params, curves, l_mtu, activation, v_mtu=None) -> n
     lm = _solve_fiber_length(params, curves, l, activation)
     if v is None:
         return lm
-    # fixed-point on the stiffness-shared fibre speed (a few passes suffice)
-    for _ in range(30):
-        vf = _shared_fiber_speed(params, curves, l, lm, activation, v)
+    # fixed point on the stiffness-shared fibre speed; OpenSim starts from v_MTU cos(alpha)
+    _, cos_a, vf = rigid_tendon_fiber_kinematics(params, l, v)
+    for _ in range(50):
+        vf = _shared_fiber_speed(params, curves, l, lm, activation, v, vf)
         lm_new = _solve_fiber_length(params, curves, l, activation, v_fixed=vf, guess=lm)
         if np.max(np.abs(lm_new - lm) / params.optimal_fiber_length) < 1e-10:
             lm = lm_new
@@ -265,7 +259,7 @@ def equilibrium_fiber_length(params, curves, l_mtu, activation, v_mtu=None) -> n
     return lm
 
 
-def _shared_fiber_speed(params, curves, l_mtu, lm, activation, v_mtu):
+def _shared_fiber_speed(params, curves, l_mtu, lm, activation, v_mtu, v_prev):
     """OpenSim's stiffness-sharing estimate of the fibre speed (m/s)."""
     lo = np.asarray(params.optimal_fiber_length, float)
     F0 = np.asarray(params.max_isometric_force, float)
@@ -275,9 +269,12 @@ def _shared_fiber_speed(params, curves, l_mtu, lm, activation, v_mtu):
     x = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
     cos_a = x / lm
     ln = lm / lo
-    # fibre stiffness along the tendon (OpenSim calcDFmATDlce * cos(alpha)), f_V taken as 1
-    fm = a * curves.active_force_length(ln) + curves.passive_force_length(ln)
-    dfm = F0 * (a * curves.active_force_length(ln, 1) + curves.passive_force_length(ln, 1)) / lo
+    # fibre stiffness along the tendon (OpenSim calcDFmDlce, calcDFmATDlce * cos(alpha)),
+    # at the current fibre speed's f_V
+    vmax_lo = np.asarray(params.max_contraction_velocity, float) * lo
+    fv = curves.force_velocity(v_prev / vmax_lo, 0, a)
+    fm = a * curves.active_force_length(ln) * fv + curves.passive_force_length(ln)
+    dfm = F0 * (a * fv * curves.active_force_length(ln, 1) + curves.passive_force_length(ln, 1)) / lo
     dcos = h * h / (lm ** 3 * np.maximum(np.sqrt(np.maximum(1 - h * h / (lm * lm), 0)), 1e-300))
     km_at = (dfm * cos_a + F0 * fm * dcos) * cos_a
     kt = F0 * curves.tendon_force_length((l_mtu - x) / ls, 1) / ls

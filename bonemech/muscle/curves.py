@@ -499,6 +499,372 @@ class _Thelen:
 
 
 # ---------------------------------------------------------------------------
+# Millard 2012: OpenSim's SmoothSegmentedFunction (segmented quintic Bezier curves)
+# ---------------------------------------------------------------------------
+
+_ROOT_EPS = math.sqrt(np.finfo(float).eps)
+_BINOM5 = np.array([1.0, 5.0, 10.0, 10.0, 5.0, 1.0])
+_BINOM4 = np.array([1.0, 4.0, 6.0, 4.0, 1.0])
+
+
+def _curviness_scale(c: float) -> float:
+    # SmoothSegmentedFunctionFactory::scaleCurviness
+    return 0.1 + 0.8 * c
+
+
+def _corner(x0, y0, dydx0, x1, y1, dydx1, curv, where):
+    """Control points of one C-shaped quintic Bezier corner.
+
+    The corner joins (x0, y0) with slope dydx0 to (x1, y1) with slope dydx1;
+    the inner control points lie a fraction ``curv`` of the way towards the
+    intersection of the two tangent lines (construction of
+    SegmentedQuinticBezierToolkit::calcQuinticBezierCornerControlPoints).
+    Returns two length-6 arrays (x and y control points).
+    """
+    if abs(dydx0 - dydx1) > _ROOT_EPS:
+        xc = (y1 - y0 - x1 * dydx1 + x0 * dydx0) / (dydx0 - dydx1)
+    else:
+        xc = 0.5 * (x1 + x0)
+    yc = (xc - x1) * dydx1 + y1
+    a = (xc - x0) ** 2 + (yc - y0) ** 2
+    b = (xc - x1) ** 2 + (yc - y1) ** 2
+    c = (x1 - x0) ** 2 + (y1 - y0) ** 2
+    if not (c > a and c > b):
+        raise ModelError(
+            f"{where}: the curve parameters do not give a C-shaped Bezier corner between "
+            f"({x0:g}, {y0:g}) and ({x1:g}, {y1:g}); check the curve's slopes and strains"
+        )
+    x0m, y0m = x0 + curv * (xc - x0), y0 + curv * (yc - y0)
+    x1m, y1m = x1 + curv * (xc - x1), y1 + curv * (yc - y1)
+    return (np.array([x0, x0m, x0m, x1m, x1m, x1]), np.array([y0, y0m, y0m, y1m, y1m, y1]))
+
+
+@dataclass
+class _Segmented:
+    """Segmented quintic Bezier curves of a group of muscles, stacked.
+
+    X, Y: control points, shape (n_muscles, n_segments, 6); x0, x1, y0, y1,
+    dydx0, dydx1: domain ends, end values and the slopes of the linear
+    extrapolation outside the domain, shape (n_muscles,).
+    """
+
+    X: np.ndarray
+    Y: np.ndarray
+    x0: np.ndarray
+    x1: np.ndarray
+    y0: np.ndarray
+    y1: np.ndarray
+    dydx0: np.ndarray
+    dydx1: np.ndarray
+
+    @classmethod
+    def stack(cls, curves):
+        f = lambda k: np.array([c[k] for c in curves], dtype=float)
+        return cls(
+            X=np.stack([c["X"] for c in curves]),
+            Y=np.stack([c["Y"] for c in curves]),
+            x0=f("x0"), x1=f("x1"), y0=f("y0"), y1=f("y1"), dydx0=f("dydx0"), dydx1=f("dydx1"),
+        )
+
+    def swapped(self, dydx0, dydx1):
+        """The inverse curve: x and y control points exchanged (as OpenSim builds
+        ForceVelocityInverseCurve); its extrapolation slopes are given."""
+        return _Segmented(self.Y, self.X, self.y0, self.y1, self.x0, self.x1, dydx0, dydx1)
+
+    def __call__(self, x, deriv=0):
+        x = np.asarray(x, dtype=float)
+        shape = x.shape
+        n_m, n_seg, _ = self.X.shape
+        xf = x.reshape(-1, n_m)
+        mi = np.broadcast_to(np.arange(n_m), xf.shape)
+        # Segment index: the last segment whose first control point is <= x
+        # (segments are contiguous, as SegmentedQuinticBezierToolkit::calcIndex assumes).
+        starts = self.X[:, :, 0]  # (n_m, n_seg)
+        idx = (xf[..., None] >= starts[None, :, :]).sum(-1) - 1
+        idx = np.clip(idx, 0, n_seg - 1)
+        px = self.X[mi, idx]  # (N, n_m, 6)
+        py = self.Y[mi, idx]
+        inside = (xf >= self.x0) & (xf <= self.x1)
+        xin = np.where(inside, xf, px[..., 0])
+        u = _solve_u(xin, px)
+        if deriv == 0:
+            yin = _bezier(u, py)
+            yout = np.where(xf < self.x0, self.y0 + self.dydx0 * (xf - self.x0),
+                            self.y1 + self.dydx1 * (xf - self.x1))
+        else:
+            yin = _bezier_du(u, py) / _bezier_du(u, px)
+            yout = np.where(xf < self.x0, self.dydx0, self.dydx1) + 0.0 * xf
+        return np.where(inside, yin, yout).reshape(shape)
+
+
+def _bezier(u, p):
+    """Quintic Bezier value; u (...), p (..., 6)."""
+    u = u[..., None]
+    k = np.arange(6)
+    basis = _BINOM5 * u**k * (1.0 - u) ** (5 - k)
+    return (basis * p).sum(-1)
+
+
+def _bezier_du(u, p):
+    """d/du of a quintic Bezier; u (...), p (..., 6)."""
+    u = u[..., None]
+    k = np.arange(5)
+    basis = _BINOM4 * u**k * (1.0 - u) ** (4 - k)
+    return 5.0 * (basis * np.diff(p, axis=-1)).sum(-1)
+
+
+def _solve_u(x, px, max_iter=100):
+    """Bezier parameter u in [0, 1] with x(u) = x, elementwise.
+
+    Corner segments have non-decreasing x control points, so x(u) is monotone;
+    Newton's method safeguarded by bisection on the bracket [lo, hi] converges
+    to the root that OpenSim's Newton iteration (SegmentedQuinticBezierToolkit::calcU,
+    tolerance 100 machine epsilons) finds.
+    """
+    a, b = px[..., 0], px[..., 5]
+    span = b - a
+    u = np.clip(np.where(span > 0, (x - a) / np.where(span > 0, span, 1.0), 0.0), 0.0, 1.0)
+    lo = np.zeros_like(u)
+    hi = np.ones_like(u)
+    tol = 1e-15 * np.maximum(1.0, np.abs(x))
+    for _ in range(max_iter):
+        f = _bezier(u, px) - x
+        done = np.abs(f) <= tol
+        if done.all():
+            break
+        lo = np.where(f < 0, u, lo)
+        hi = np.where(f > 0, u, hi)
+        df = _bezier_du(u, px)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            un = u - f / df
+        bad = ~np.isfinite(un) | (un <= lo) | (un >= hi)
+        un = np.where(bad, 0.5 * (lo + hi), un)
+        u = np.where(done, u, un)
+    return u
+
+
+def _millard_active_fl(p, where):
+    """ActiveForceLengthCurve -> createFiberActiveForceLengthCurve (curviness 1)."""
+    x0 = p.get("min_norm_active_fiber_length", 0.47 - 0.0259)
+    x1 = p.get("transition_norm_fiber_length", 0.73)
+    x2 = 1.0
+    x3 = p.get("max_norm_active_fiber_length", 1.8123)
+    ylow = p.get("minimum_value", 0.1)
+    dydx = p.get("shallow_ascending_slope", 0.8616)
+    where = f"{where} ActiveForceLengthCurve"
+    if not (x0 >= 0 and x1 > x0 + _ROOT_EPS and x2 > x1 + _ROOT_EPS and x3 > x2 + _ROOT_EPS):
+        raise ModelError(
+            f"{where}: expected 0 <= min_norm_active_fiber_length < transition_norm_fiber_length "
+            f"< 1 < max_norm_active_fiber_length, found {x0}, {x1}, {x3}; fix the curve"
+        )
+    if ylow < 0:
+        raise ModelError(f"{where}: minimum_value must be >= 0, found {ylow}; fix the curve")
+    if not (0 <= dydx < (1 - ylow) / (x2 - x1)):
+        raise ModelError(
+            f"{where}: shallow_ascending_slope must be in [0, {(1 - ylow) / (x2 - x1):g}), "
+            f"found {dydx}; fix the curve"
+        )
+    c = _curviness_scale(1.0)
+    dx = 0.05 * x2  # half-width of the shoulder, as OpenSim
+    xs = x2 - dx
+    y0, dydx0 = 0.0, 0.0
+    y1 = 1.0 - dydx * (xs - x1)
+    dydx01 = 1.25 * (y1 - y0) / (x1 - x0)
+    x01, y01 = x0 + 0.5 * (x1 - x0), y0 + 0.5 * (y1 - y0)
+    x1s, y1s, dydx1s = x1 + 0.5 * (xs - x1), y1 + 0.5 * (1.0 - y1), dydx
+    y2, dydx2 = 1.0, 0.0
+    y3, dydx3 = 0.0, 0.0
+    x23 = (x2 + dx) + 0.5 * (x3 - (x2 + dx))
+    y23 = y2 + 0.5 * (y3 - y2)
+    dydx23 = (y3 - y2) / ((x3 - dx) - (x2 + dx))
+    segs = [
+        _corner(x0, ylow, dydx0, x01, y01, dydx01, c, where),
+        _corner(x01, y01, dydx01, x1s, y1s, dydx1s, c, where),
+        _corner(x1s, y1s, dydx1s, x2, y2, dydx2, c, where),
+        _corner(x2, y2, dydx2, x23, y23, dydx23, c, where),
+        _corner(x23, y23, dydx23, x3, ylow, dydx3, c, where),
+    ]
+    return dict(X=np.stack([s[0] for s in segs]), Y=np.stack([s[1] for s in segs]),
+                x0=x0, x1=x3, y0=ylow, y1=ylow, dydx0=0.0, dydx1=0.0)
+
+
+def _millard_fv(p, where):
+    """ForceVelocityCurve -> createFiberForceVelocityCurve."""
+    fmax = p.get("max_eccentric_velocity_force_multiplier", 1.4)
+    dC = p.get("concentric_slope_at_vmax", 0.0)
+    dNC = p.get("concentric_slope_near_vmax", 0.25)
+    dIso = p.get("isometric_slope", 5.0)
+    dE = p.get("eccentric_slope_at_vmax", 0.0)
+    dNE = p.get("eccentric_slope_near_vmax", 0.15)
+    cc = p.get("concentric_curviness", 0.6)
+    ce = p.get("eccentric_curviness", 0.9)
+    where = f"{where} ForceVelocityCurve"
+    checks = (
+        (fmax > 1.0, f"max_eccentric_velocity_force_multiplier must be > 1, found {fmax}"),
+        (0.0 <= dC < 1.0, f"concentric_slope_at_vmax must be in [0, 1), found {dC}"),
+        (dC < dNC <= 1.0, f"concentric_slope_near_vmax must be in (concentric_slope_at_vmax, 1], found {dNC}"),
+        (dIso > 1.0, f"isometric_slope must be > 1, found {dIso}"),
+        (0.0 <= dE < fmax - 1, f"eccentric_slope_at_vmax must be in [0, {fmax - 1:g}), found {dE}"),
+        (dE <= dNE < fmax - 1, f"eccentric_slope_near_vmax must be in [eccentric_slope_at_vmax, {fmax - 1:g}), found {dNE}"),
+        (0.0 <= cc <= 1.0, f"concentric_curviness must be in [0, 1], found {cc}"),
+        (0.0 <= ce <= 1.0, f"eccentric_curviness must be in [0, 1], found {ce}"),
+    )
+    for ok, msg in checks:
+        if not ok:
+            raise ModelError(f"{where}: {msg}; fix the curve")
+    cC, cE = _curviness_scale(cc), _curviness_scale(ce)
+    xC, yC = -1.0, 0.0
+    xNC = -0.9
+    yNC = yC + 0.5 * dNC * (xNC - xC) + 0.5 * dC * (xNC - xC)
+    xIso, yIso = 0.0, 1.0
+    xE, yE = 1.0, fmax
+    xNE = 0.9
+    yNE = yE + 0.5 * dNE * (xNE - xE) + 0.5 * dE * (xNE - xE)
+    segs = [
+        _corner(xC, yC, dC, xNC, yNC, dNC, cC, where),
+        _corner(xNC, yNC, dNC, xIso, yIso, dIso, cC, where),
+        _corner(xIso, yIso, dIso, xNE, yNE, dNE, cE, where),
+        _corner(xNE, yNE, dNE, xE, yE, dE, cE, where),
+    ]
+    return dict(X=np.stack([s[0] for s in segs]), Y=np.stack([s[1] for s in segs]),
+                x0=xC, x1=xE, y0=yC, y1=yE, dydx0=dC, dydx1=dE)
+
+
+def _optional_group(p, keys, where, curve):
+    given = [k in p for k in keys]
+    if any(given) and not all(given):
+        raise ModelError(
+            f"{where} {curve}: optional parameters {', '.join(keys)} must be all given or all "
+            f"absent (OpenSim's rule), found only {', '.join(k for k in keys if k in p)}"
+        )
+    return all(given)
+
+
+def _millard_fiber_fl(p, where):
+    """FiberForceLengthCurve -> createFiberForceLengthCurve."""
+    e0 = p.get("strain_at_zero_force", 0.0)
+    e1 = p.get("strain_at_one_norm_force", 0.7)
+    curve = "FiberForceLengthCurve"
+    if _optional_group(p, ("stiffness_at_low_force", "stiffness_at_one_norm_force", "curviness"), where, curve):
+        klow, kiso, curv = p["stiffness_at_low_force"], p["stiffness_at_one_norm_force"], p["curviness"]
+    else:
+        # Defaults of FiberForceLengthCurve::ensureCurveUpToDate.
+        kiso, klow, curv = 2.0 / (e1 - e0) if e1 != e0 else np.inf, 0.2, 0.75
+    where = f"{where} {curve}"
+    checks = (
+        (e1 > e0, f"strain_at_one_norm_force ({e1}) must exceed strain_at_zero_force ({e0})"),
+        (kiso > 1.0 / (e1 - e0) if e1 > e0 else False,
+         f"stiffness_at_one_norm_force must be > 1/(strain_at_one_norm_force - strain_at_zero_force), found {kiso}"),
+        (0.0 < klow < 1.0 / (e1 - e0) if e1 > e0 else False,
+         f"stiffness_at_low_force must be in (0, 1/(e1 - e0)), found {klow}"),
+        (0.0 <= curv <= 1.0, f"curviness must be in [0, 1], found {curv}"),
+    )
+    for ok, msg in checks:
+        if not ok:
+            raise ModelError(f"{where}: {msg}; fix the curve")
+    c = _curviness_scale(curv)
+    xZ, yZ = 1.0 + e0, 0.0
+    xI, yI = 1.0 + e1, 1.0
+    dx = min(0.1 / kiso, 0.1 * (xI - xZ))
+    xLow = xZ + dx
+    xFoot = xZ + 0.5 * (xLow - xZ)
+    yLow = klow * (xLow - xFoot)
+    segs = [_corner(xZ, yZ, 0.0, xLow, yLow, klow, c, where),
+            _corner(xLow, yLow, klow, xI, yI, kiso, c, where)]
+    return dict(X=np.stack([s[0] for s in segs]), Y=np.stack([s[1] for s in segs]),
+                x0=xZ, x1=xI, y0=yZ, y1=yI, dydx0=0.0, dydx1=kiso)
+
+
+def _millard_tendon(p, where):
+    """TendonForceLengthCurve -> createTendonForceLengthCurve."""
+    eIso = p.get("strain_at_one_norm_force", 0.049)
+    curve = "TendonForceLengthCurve"
+    if _optional_group(p, ("stiffness_at_one_norm_force", "norm_force_at_toe_end", "curviness"), where, curve):
+        kIso, fToe, curv = p["stiffness_at_one_norm_force"], p["norm_force_at_toe_end"], p["curviness"]
+    else:
+        # Defaults of TendonForceLengthCurve::ensureCurveUpToDate.
+        kIso, fToe, curv = (1.375 / eIso if eIso > 0 else np.inf), 2.0 / 3.0, 0.5
+    where = f"{where} {curve}"
+    checks = (
+        (eIso > 0, f"strain_at_one_norm_force must be > 0, found {eIso}"),
+        (0.0 < fToe < 1.0, f"norm_force_at_toe_end must be in (0, 1), found {fToe}"),
+        (kIso > 1.0 / eIso if eIso > 0 else False,
+         f"stiffness_at_one_norm_force must be > 1/strain_at_one_norm_force, found {kIso}"),
+        (0.0 <= curv <= 1.0, f"curviness must be in [0, 1], found {curv}"),
+    )
+    for ok, msg in checks:
+        if not ok:
+            raise ModelError(f"{where}: {msg}; fix the curve")
+    c = _curviness_scale(curv)
+    x0, y0 = 1.0, 0.0
+    xIso, yIso = 1.0 + eIso, 1.0
+    xToe = (fToe - 1.0) / kIso + xIso
+    xFoot, yFoot = 1.0 + (xToe - 1.0) / 10.0, 0.0
+    yToeMid = 0.5 * fToe
+    xToeMid = (yToeMid - yIso) / kIso + xIso
+    dToeMid = (yToeMid - yFoot) / (xToeMid - xFoot)
+    xToeCtrl = xFoot + 0.5 * (xToeMid - xFoot)
+    yToeCtrl = yFoot + dToeMid * (xToeCtrl - xFoot)
+    segs = [_corner(x0, y0, 0.0, xToeCtrl, yToeCtrl, dToeMid, c, where),
+            _corner(xToeCtrl, yToeCtrl, dToeMid, xToe, fToe, kIso, c, where)]
+    return dict(X=np.stack([s[0] for s in segs]), Y=np.stack([s[1] for s in segs]),
+                x0=x0, x1=xToe, y0=y0, y1=fToe, dydx0=0.0, dydx1=kIso)
+
+
+def _inverse_slope(d):
+    # Inverse-curve extrapolation slope; a flat end (slope 0) has no inverse
+    # beyond it, so the inverse is held at the domain end (slope 0) there.
+    return np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 0.0)
+
+
+class _Millard:
+    """Millard 2012 curves (OpenSim's SmoothSegmentedFunction) for a group of muscles."""
+
+    name = "millard2012"
+
+    def __init__(self, dicts, names):
+        fl, fv, fp, ft = [], [], [], []
+        for d, name in zip(dicts, names):
+            where = f"muscle {name!r}"
+            sub = lambda k: {kk: float(vv) for kk, vv in (d.get(k) or {}).items()}
+            try:
+                fl.append(_millard_active_fl(sub("ActiveForceLengthCurve"), where))
+                fv.append(_millard_fv(sub("ForceVelocityCurve"), where))
+                fp.append(_millard_fiber_fl(sub("FiberForceLengthCurve"), where))
+                ft.append(_millard_tendon(sub("TendonForceLengthCurve"), where))
+            except (TypeError, ValueError) as exc:
+                raise ModelError(f"{where}: invalid Millard curve parameter ({exc}); fix curve_parameters") from None
+        self.fl = _Segmented.stack(fl)
+        self.fv = _Segmented.stack(fv)
+        self.fp = _Segmented.stack(fp)
+        self.ft = _Segmented.stack(ft)
+        self.fv_inv = self.fv.swapped(_inverse_slope(self.fv.dydx0), _inverse_slope(self.fv.dydx1))
+        self.ft_inv = self.ft.swapped(_inverse_slope(self.ft.dydx0), _inverse_slope(self.ft.dydx1))
+        self.min_active = self.fl.x0.copy()
+
+    def active_force_length(self, x, deriv):
+        return self.fl(x, deriv)
+
+    def passive_force_length(self, x, deriv):
+        return self.fp(x, deriv)
+
+    def force_velocity(self, v, deriv, activation):
+        return self.fv(v, deriv)
+
+    def force_velocity_inverse(self, fv, activation):
+        return self.fv_inv(fv, 0)
+
+    def tendon_force_length(self, lt, deriv):
+        return self.ft(lt, deriv)
+
+    def tendon_force_length_inverse(self, ft):
+        return self.ft_inv(ft, 0)
+
+    def min_norm_fiber_length(self):
+        return self.min_active
+
+
+# ---------------------------------------------------------------------------
 # CurveSet
 # ---------------------------------------------------------------------------
 
@@ -520,7 +886,7 @@ def default_family(model_class: str) -> str:
         ) from None
 
 
-_FAMILY_CLASSES: dict = {"degroote2016": _DeGroote, "thelen2003": _Thelen}
+_FAMILY_CLASSES: dict = {"degroote2016": _DeGroote, "thelen2003": _Thelen, "millard2012": _Millard}
 
 
 class CurveSet:

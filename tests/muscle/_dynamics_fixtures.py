@@ -43,12 +43,13 @@ def tiny_params(n=3, *, model_class="Thelen2003Muscle", **overrides) -> MusclePa
 @lru_cache(maxsize=2)
 def gait2392_thelen_params(osim_path: str) -> MuscleParameters:
     from bonemech.io.xml import parse_xml
+    from bonemech.muscle.curves import curve_parameters_from_xml
 
     root = parse_xml(Path(osim_path))
     rows = []
     for node in root.iter("Thelen2003Muscle"):
         get = lambda tag, d=None: float(node.findtext(tag)) if node.find(tag) is not None else d
-        cp = {k: get(k, v) for k, v in THELEN_DEFAULTS.items()}
+        cp = curve_parameters_from_xml(node)
         rows.append(dict(
             name=node.name,
             F=get("max_isometric_force"), lo=get("optimal_fiber_length"),

@@ -1,0 +1,402 @@
+"""OpenSim actuator sets (ForceSet files of reserve and residual actuators).
+
+Reads and writes ``<ForceSet>`` files holding ``CoordinateActuator``,
+``PointActuator`` and ``TorqueActuator`` elements, as used by OpenSim's
+StaticOptimization, CMC and RRA setups (``force_set_files``).
+
+Semantics carried over from OpenSim 4.6 (checked against ``opensim.ForceSet``):
+
+* A ``<defaults>`` block holds one template per type (``name="default"``);
+  properties an object omits take the template's value, then OpenSim's own
+  default. OpenSim's own defaults: ``optimal_force`` 1, ``min_control`` -inf,
+  ``max_control`` +inf; PointActuator ``point`` (0, 0, 0),
+  ``point_is_global`` false, ``direction`` (1, 0, 0), ``force_is_global``
+  false; TorqueActuator ``axis`` (0, 0, 1), ``torque_is_global`` true,
+  ``bodyB`` optional.
+* ``isDisabled=true`` (3.x) or ``appliesForce=false`` (4.x) disables an actuator.
+* The actuator's force is ``control * optimal_force`` (N or N m).
+
+Array shapes: ``ActuatorSet.optimal_force`` etc. are (n_actuators,), file order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Union
+from xml.sax.saxutils import escape, quoteattr
+
+import numpy as np
+
+from bonemech.errors import DataError
+from bonemech.io.external_loads import check_opensim_name
+from bonemech.io.xml import Node, parse_xml
+
+__all__ = [
+    "CoordinateActuator",
+    "PointActuator",
+    "TorqueActuator",
+    "Actuator",
+    "ActuatorSet",
+    "read_actuators",
+    "write_actuators",
+]
+
+_INF = math.inf
+
+
+@dataclass(frozen=True)
+class CoordinateActuator:
+    """A generalised force on one coordinate: ``tau = control * optimal_force``.
+
+    ``optimal_force`` in N m (rotational) or N (translational).
+    """
+
+    name: str
+    coordinate: str
+    optimal_force: float = 1.0
+    min_control: float = -_INF
+    max_control: float = _INF
+    enabled: bool = True
+    line: int = 0
+
+
+@dataclass(frozen=True)
+class PointActuator:
+    """A force ``control * optimal_force`` (N) along ``direction`` at ``point`` of ``body``.
+
+    ``point`` (3,) m is in the body frame unless ``point_is_global``; ``direction``
+    (3,) is in the body frame unless ``force_is_global`` (OpenSim normalises it).
+    """
+
+    name: str
+    body: str
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    point_is_global: bool = False
+    direction: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    force_is_global: bool = False
+    optimal_force: float = 1.0
+    min_control: float = -_INF
+    max_control: float = _INF
+    enabled: bool = True
+    line: int = 0
+
+
+@dataclass(frozen=True)
+class TorqueActuator:
+    """A torque ``control * optimal_force`` (N m) about ``axis`` on ``bodyA``, opposite on ``bodyB``.
+
+    ``axis`` (3,) is in ground if ``torque_is_global`` else in bodyA's frame.
+    ``bodyB`` is ``None`` when the file gives none.
+    """
+
+    name: str
+    bodyA: str
+    bodyB: str | None = None
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    torque_is_global: bool = True
+    optimal_force: float = 1.0
+    min_control: float = -_INF
+    max_control: float = _INF
+    enabled: bool = True
+    line: int = 0
+
+
+Actuator = Union[CoordinateActuator, PointActuator, TorqueActuator]
+_TYPES = {"CoordinateActuator": CoordinateActuator, "PointActuator": PointActuator, "TorqueActuator": TorqueActuator}
+
+
+@dataclass(frozen=True, eq=False)
+class ActuatorSet:
+    """Actuators in file order, with per-type views and bound arrays.
+
+    Attributes
+    ----------
+    actuators : tuple of Actuator
+        All actuators in file order (disabled ones included).
+    name : str
+        The ForceSet's name.
+    path : str or None
+        The file read.
+    """
+
+    actuators: tuple[Actuator, ...]
+    name: str = "actuators"
+    path: str | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "actuators", tuple(self.actuators))
+        names = [a.name for a in self.actuators]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise DataError(f"{self.path or 'ActuatorSet'}: duplicate actuator names {dup}; names must be unique")
+
+    def __len__(self) -> int:
+        return len(self.actuators)
+
+    def __iter__(self):
+        return iter(self.actuators)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.actuators)
+
+    def get(self, name: str) -> Actuator:
+        """The actuator called ``name``; DataError if absent."""
+        for a in self.actuators:
+            if a.name == name:
+                return a
+        raise DataError(f"{self.path or 'ActuatorSet'}: no actuator named '{name}'; have {list(self.names)}")
+
+    @property
+    def optimal_force(self) -> np.ndarray:
+        """(n_actuators,) optimal forces, N or N m."""
+        return np.array([a.optimal_force for a in self.actuators], dtype=float)
+
+    @property
+    def min_control(self) -> np.ndarray:
+        """(n_actuators,) lower control bounds (-inf if unbounded)."""
+        return np.array([a.min_control for a in self.actuators], dtype=float)
+
+    @property
+    def max_control(self) -> np.ndarray:
+        """(n_actuators,) upper control bounds (+inf if unbounded)."""
+        return np.array([a.max_control for a in self.actuators], dtype=float)
+
+    @property
+    def enabled(self) -> np.ndarray:
+        """(n_actuators,) bool."""
+        return np.array([a.enabled for a in self.actuators], dtype=bool)
+
+    @property
+    def coordinate_actuators(self) -> list[CoordinateActuator]:
+        return [a for a in self.actuators if isinstance(a, CoordinateActuator)]
+
+    @property
+    def point_actuators(self) -> list[PointActuator]:
+        return [a for a in self.actuators if isinstance(a, PointActuator)]
+
+    @property
+    def torque_actuators(self) -> list[TorqueActuator]:
+        return [a for a in self.actuators if isinstance(a, TorqueActuator)]
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+
+class _Props:
+    """Property lookup on an object element, falling back to its type's <defaults> template."""
+
+    def __init__(self, node: Node, template: Node | None):
+        self.node = node
+        self.template = template
+
+    def raw(self, tag: str) -> Node | None:
+        n = self.node.find(tag)
+        if n is None and self.template is not None:
+            n = self.template.find(tag)
+        return n
+
+    def text(self, tag: str, default: str | None = None) -> str | None:
+        n = self.raw(tag)
+        return default if n is None else n.text
+
+    def number(self, tag: str, default: float) -> float:
+        n = self.raw(tag)
+        if n is None:
+            return default
+        try:
+            return float(n.text)  # accepts 'inf', '-Inf', '-infinity'
+        except ValueError:
+            raise DataError(
+                f"{n.describe()} in {self.node.describe()}: expected a number, found {n.text!r}"
+            ) from None
+
+    def flag(self, tag: str, default: bool) -> bool:
+        n = self.raw(tag)
+        if n is None:
+            return default
+        v = n.text.strip().lower()
+        if v in ("true", "1"):
+            return True
+        if v in ("false", "0"):
+            return False
+        raise DataError(f"{n.describe()} in {self.node.describe()}: expected true or false, found {n.text!r}")
+
+    def vec3(self, tag: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        n = self.raw(tag)
+        if n is None:
+            return default
+        parts = n.text.split()
+        try:
+            vals = tuple(float(s) for s in parts)
+        except ValueError:
+            vals = ()
+        if len(vals) != 3:
+            raise DataError(
+                f"{n.describe()} in {self.node.describe()}: expected 3 numbers, found {n.text.strip()!r}"
+            )
+        return vals  # type: ignore[return-value]
+
+
+def _required(props: _Props, tag: str, what: str) -> str:
+    v = (props.text(tag) or "").strip()
+    if not v:
+        raise DataError(f"{props.node.describe()}: <{tag}> is missing or empty; name the {what}")
+    return v
+
+
+def _parse_one(node: Node, template: Node | None):
+    pr = _Props(node, template)
+    if not node.name:
+        raise DataError(f"{node.describe()}: actuator without a name attribute")
+    enabled = pr.flag("appliesForce", True) and not pr.flag("isDisabled", False)
+    common = dict(
+        name=node.name,
+        optimal_force=pr.number("optimal_force", 1.0),
+        min_control=pr.number("min_control", -_INF),
+        max_control=pr.number("max_control", _INF),
+        enabled=enabled,
+        line=node.line,
+    )
+    if common["min_control"] > common["max_control"]:
+        raise DataError(
+            f"{node.describe()}: min_control {common['min_control']} exceeds max_control "
+            f"{common['max_control']}; swap or fix the bounds"
+        )
+    if node.tag == "CoordinateActuator":
+        return CoordinateActuator(coordinate=_required(pr, "coordinate", "coordinate it drives"), **common)
+    if node.tag == "PointActuator":
+        return PointActuator(
+            body=_required(pr, "body", "body it pushes on"),
+            point=pr.vec3("point", (0.0, 0.0, 0.0)),
+            point_is_global=pr.flag("point_is_global", False),
+            direction=pr.vec3("direction", (1.0, 0.0, 0.0)),
+            force_is_global=pr.flag("force_is_global", False),
+            **common,
+        )
+    body_b = (pr.text("bodyB") or "").strip() or None
+    return TorqueActuator(
+        bodyA=_required(pr, "bodyA", "body it acts on"),
+        bodyB=body_b,
+        axis=pr.vec3("axis", (0.0, 0.0, 1.0)),
+        torque_is_global=pr.flag("torque_is_global", True),
+        **common,
+    )
+
+
+def read_actuators(path: str | Path) -> ActuatorSet:
+    """Read an OpenSim ForceSet file of Coordinate-, Point- and TorqueActuators.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    ActuatorSet
+        Actuators in file order; omitted properties follow the file's
+        ``<defaults>`` and then OpenSim's defaults.
+
+    Raises
+    ------
+    DataError
+        Missing file, no ``<ForceSet>``, an element type other than the three
+        supported (named with its name and line), a missing coordinate/body, a
+        malformed number or vector.
+    """
+    p = Path(path)
+    root = parse_xml(p)
+    fs = root if root.tag == "ForceSet" else next(iter(root.iter("ForceSet")), None)
+    if fs is None:
+        raise DataError(f"{p}: no <ForceSet> element found (root is <{root.tag}>); expected an OpenSim ForceSet file")
+    templates: dict[str, Node] = {}
+    defaults = fs.find("defaults")
+    if defaults is not None:
+        for t in defaults.children:
+            templates[t.tag] = t  # other types' templates (muscles, controls) are irrelevant here
+    objects = fs.find("objects")
+    acts = []
+    for n in [] if objects is None else objects.children:
+        if n.tag not in _TYPES:
+            raise DataError(
+                f"{n.describe()}: unsupported element type <{n.tag}> named '{n.name}'; an "
+                f"actuator file may hold only {', '.join(_TYPES)} (remove it or move it to the model)"
+            )
+        acts.append(_parse_one(n, templates.get(n.tag)))
+    return ActuatorSet(actuators=tuple(acts), name=fs.name or p.stem, path=str(p))
+
+
+# --- writing ---------------------------------------------------------------------------------
+
+
+def _num(x: float) -> str:
+    if math.isinf(x):
+        return "Inf" if x > 0 else "-Inf"
+    if math.isnan(x):
+        raise DataError("cannot write NaN as an actuator property")
+    return repr(float(x))
+
+
+def _vec(v) -> str:
+    return " ".join(_num(float(x)) for x in v)
+
+
+def write_actuators(path: str | Path, actuator_set: ActuatorSet) -> Path:
+    """Write a ForceSet file (OpenSim 4 layout) that OpenSim reads back.
+
+    Every property is written explicitly (no ``<defaults>``), with full precision.
+
+    Parameters
+    ----------
+    path : str or Path
+    actuator_set : ActuatorSet
+
+    Returns
+    -------
+    Path
+    """
+    p = Path(path)
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8" ?>',
+        '<OpenSimDocument Version="40000">',
+        f"\t<ForceSet name={quoteattr(actuator_set.name or 'actuators')}>",
+        "\t\t<objects>",
+    ]
+
+    def tag(name, value):
+        return f"\t\t\t\t<{name}>{escape(str(value))}</{name}>"
+
+    for a in actuator_set.actuators:
+        check_opensim_name(a.name, f"{p}: actuator")
+        kind = type(a).__name__
+        lines.append(f"\t\t\t<{kind} name={quoteattr(a.name)}>")
+        lines.append(tag("appliesForce", "true" if a.enabled else "false"))
+        lines.append(tag("min_control", _num(a.min_control)))
+        lines.append(tag("max_control", _num(a.max_control)))
+        if isinstance(a, CoordinateActuator):
+            lines.append(tag("coordinate", a.coordinate))
+        elif isinstance(a, PointActuator):
+            lines += [
+                tag("body", a.body),
+                tag("point", _vec(a.point)),
+                tag("point_is_global", str(a.point_is_global).lower()),
+                tag("direction", _vec(a.direction)),
+                tag("force_is_global", str(a.force_is_global).lower()),
+            ]
+        elif isinstance(a, TorqueActuator):
+            lines.append(tag("bodyA", a.bodyA))
+            if a.bodyB:
+                lines.append(tag("bodyB", a.bodyB))
+            lines += [tag("torque_is_global", str(a.torque_is_global).lower()), tag("axis", _vec(a.axis))]
+        else:
+            raise DataError(f"{p}: cannot write actuator of type {kind}; expected one of {', '.join(_TYPES)}")
+        lines.append(tag("optimal_force", _num(a.optimal_force)))
+        lines.append(f"\t\t\t</{kind}>")
+    lines += ["\t\t</objects>", "\t\t<groups />", "\t</ForceSet>", "</OpenSimDocument>", ""]
+    try:
+        p.write_text("\n".join(lines), encoding="utf-8")
+    except OSError as exc:
+        raise DataError(f"{p}: cannot write file: {exc}") from None
+    return p

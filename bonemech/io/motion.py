@@ -1,0 +1,212 @@
+"""Coordinates of a trial, with their time derivatives, as OpenSim's tools take them.
+
+Shapes: ``time`` (F,), ``q``, ``qdot``, ``qddot`` (F, C) in model coordinate
+order, SI units (rad, m).
+
+Derivatives follow OpenSim's InverseDynamicsTool (InverseDynamicsTool.cpp):
+optional low-pass (the storage is padded by half its length with a reflected,
+negated copy, then filtered forward and backward with a third-order
+Butterworth IIR filter, Signal::LowpassIIR), then a fifth-order spline through
+the (padded) samples, differentiated analytically. OpenSim fits a GCVSpline with
+zero error variance, i.e. the interpolating natural quintic spline (third and
+fourth derivatives zero at the ends); we build the same spline with scipy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+from bonemech.errors import DataError
+from bonemech.io.storage import Storage, check_rotations_in_degrees, read_storage
+from bonemech.model.model import Model
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A trial's coordinates and their derivatives (see the module docstring)."""
+
+    time: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    qddot: np.ndarray
+    coordinate_names: tuple[str, ...]
+    source: str = ""
+
+    @property
+    def n_frames(self) -> int:
+        return self.time.size
+
+    def select(self, rows) -> "Motion":
+        return Motion(self.time[rows], self.q[rows], self.qdot[rows], self.qddot[rows], self.coordinate_names, self.source)
+
+
+def _column_for(storage: Storage, name: str) -> int | None:
+    for cand in (name, f"{name}/value"):
+        if storage.has(cand):
+            return storage.index(cand)
+    for i, lab in enumerate(storage.labels):
+        parts = [p for p in lab.split("/") if p]
+        if len(parts) >= 2 and parts[-1] == "value" and parts[-2] == name:
+            return i
+    return None
+
+
+def coordinates_from_storage(model: Model, storage: Storage) -> tuple[np.ndarray, np.ndarray]:
+    """Time (F,) and coordinate values (F, C) in model order, radians for rotations.
+
+    Locked coordinates missing from the file take their default value (as
+    OpenSim's tools do); a missing unlocked, independent coordinate is an error.
+    """
+    src = storage.path or storage.name or "coordinates"
+    names = model.coordinate_names
+    rot_labels = []
+    cols = {}
+    for k, c in enumerate(model.coordinates):
+        i = _column_for(storage, c.name)
+        if i is not None:
+            cols[k] = i
+            if c.is_rotational:
+                rot_labels.append(storage.labels[i])
+    missing = [
+        names[k]
+        for k in range(model.n_coordinates)
+        if k not in cols and not model.coordinates[k].locked and model.coupler_for(k) is None
+    ]
+    if missing:
+        raise DataError(
+            f"{src}: no column for coordinate(s) {', '.join(missing)} of model {model.name!r}; "
+            f"add the column(s) (named as the coordinate) or lock the coordinate(s) in the model"
+        )
+    if not cols:
+        raise DataError(f"{src}: none of the model's coordinates appears in the file's columns")
+    check_rotations_in_degrees(storage, rot_labels, source=src)
+    q = np.tile(np.array([c.default_value for c in model.coordinates], dtype=float), (storage.n_frames, 1))
+    for k, i in cols.items():
+        v = storage.data[:, i].astype(float)
+        if storage.in_degrees and model.coordinates[k].is_rotational:
+            v = np.deg2rad(v)
+        q[:, k] = v
+    if not np.all(np.isfinite(q)):
+        f, k = np.argwhere(~np.isfinite(q))[0]
+        raise DataError(f"{src}: non-finite value for coordinate {names[k]!r} at time {storage.time[f]:.6g}")
+    return np.asarray(storage.time, dtype=float), q
+
+
+def pad_reflect(time: np.ndarray, y: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pad (F, ...) samples by ``n`` at each end with a reflected, negated copy
+    (value and slope preserved, as OpenSim's Signal::Pad), times extended uniformly."""
+    if n <= 0:
+        return time, y
+    if n >= y.shape[0]:
+        n = y.shape[0] - 1
+    pre = 2.0 * y[0] - y[n:0:-1]
+    post = 2.0 * y[-1] - y[-2 : -n - 2 : -1]
+    dt0 = time[1] - time[0]
+    dt1 = time[-1] - time[-2]
+    t = np.concatenate([time[0] - dt0 * np.arange(n, 0, -1), time, time[-1] + dt1 * np.arange(1, n + 1)])
+    return t, np.concatenate([pre, y, post], axis=0)
+
+
+def lowpass_iir(y: np.ndarray, dt: float, cutoff: float) -> np.ndarray:
+    """Third-order Butterworth low-pass, run forward then backward (zero lag).
+
+    The bilinear-transform coefficients and the start-up (the first three
+    samples copied) follow OpenSim's Signal::LowpassIIR, so that filtered
+    coordinates match OpenSim's tools. ``y`` is (F, ...), filtered along axis 0.
+    """
+    fs = 1.0 / dt
+    if cutoff >= 0.5 * fs:
+        cutoff = 0.49 * fs
+    wa = np.tan(2.0 * np.pi * cutoff * dt / 2.0)
+    wa2, wa3 = wa * wa, wa**3
+    den = (wa + 1.0) * (wa2 + wa + 1.0)
+    a = np.array([wa3, 3 * wa3, 3 * wa3, wa3]) / den
+    b = np.array([1.0, (3 * wa3 + 2 * wa2 - 2 * wa - 3) / den, (3 * wa3 - 2 * wa2 - 2 * wa + 3) / den, (wa - 1) * (wa2 - wa + 1) / den])
+
+    def one_pass(x):
+        out = np.array(x, dtype=float, copy=True)
+        for i in range(3, x.shape[0]):  # recursive filter: sequential by nature
+            out[i] = (a[0] * x[i] + a[1] * x[i - 1] + a[2] * x[i - 2] + a[3] * x[i - 3]
+                      - b[1] * out[i - 1] - b[2] * out[i - 2] - b[3] * out[i - 3])
+        return out
+
+    f1 = one_pass(y)
+    return one_pass(f1[::-1])[::-1].copy()
+
+
+def differentiate(time: np.ndarray, q: np.ndarray, *, lowpass: float | None = None, source: str = "coordinates"):
+    """q, qdot, qddot (F, C) at ``time`` from samples, as OpenSim's tools do.
+
+    Parameters
+    ----------
+    time : ndarray (F,)
+    q : ndarray (F, C)
+    lowpass : float, optional
+        Cut-off frequency in Hz; None (or a negative value) for no filtering.
+    """
+    time = np.asarray(time, dtype=float)
+    if time.size < 6:
+        raise DataError(f"{source}: at least 6 frames are needed to take derivatives, found {time.size}")
+    if np.any(np.diff(time) <= 0):
+        raise DataError(f"{source}: time must increase strictly")
+    t, y = time, q
+    if lowpass is not None and lowpass >= 0:
+        if lowpass == 0:
+            raise DataError(f"{source}: a low-pass cut-off of 0 Hz is not usable; give a positive frequency in Hz")
+        dts = np.diff(time)
+        if np.ptp(dts) > 1e-6 * dts.mean() + 1e-12:
+            raise DataError(
+                f"{source}: low-pass filtering needs uniformly sampled frames (time steps range from "
+                f"{dts.min():.6g} to {dts.max():.6g} s); resample the file or do not filter"
+            )
+        t, y = pad_reflect(time, q, q.shape[0] // 2)
+        y = lowpass_iir(y, float(dts.mean()), float(lowpass))
+    # natural quintic: 3rd and 4th derivatives vanish at both ends
+    z = np.zeros(y.shape[1:])
+    bc = ([(3, z), (4, z)], [(3, z), (4, z)])
+    spl = make_interp_spline(t, y, k=5, bc_type=bc, axis=0)
+    return spl(time), spl(time, 1), spl(time, 2)
+
+
+def read_motion(
+    model: Model,
+    coordinates: str | Path | Storage,
+    *,
+    lowpass: float | None = None,
+    time_range: tuple[float, float] | None = None,
+) -> Motion:
+    """Read a coordinates file (.mot/.sto) into a :class:`Motion` for ``model``.
+
+    Parameters
+    ----------
+    model : Model
+    coordinates : path or Storage
+        Columns named as the model's coordinates (or OpenSim 4 state paths
+        ``/jointset/<joint>/<coordinate>/value``); rotations in degrees when the
+        header says ``inDegrees=yes``.
+    lowpass : float, optional
+        Low-pass cut-off (Hz) applied before differentiation, as OpenSim's
+        ``lowpass_cutoff_frequency_for_coordinates``.
+    time_range : (float, float), optional
+        Keep frames with ``t0 <= t <= t1`` (after differentiation on the whole file).
+    """
+    st = coordinates if isinstance(coordinates, Storage) else read_storage(coordinates)
+    src = st.path or st.name or "coordinates"
+    time, q = coordinates_from_storage(model, st)
+    qv, qd, qdd = differentiate(time, q, lowpass=lowpass, source=src)
+    from bonemech.geometry.kinematics import complete_coordinates
+
+    qv, qd, qdd = complete_coordinates(model, qv, qd, qdd)
+    mo = Motion(time, qv, qd, qdd, model.coordinate_names, src)
+    if time_range is not None:
+        t0, t1 = time_range
+        eps = 1e-9
+        rows = np.flatnonzero((time >= t0 - eps) & (time <= t1 + eps))
+        if rows.size == 0:
+            raise DataError(f"{src}: no frame between {t0} and {t1} s (the file spans {time[0]} to {time[-1]} s)")
+        mo = mo.select(rows)
+    return mo

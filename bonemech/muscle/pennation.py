@@ -1,0 +1,270 @@
+"""Constant-height (fixed-width) pennation, as OpenSim's MuscleFixedWidthPennationModel.
+
+The fibres and the tendon meet at the pennation angle ``alpha``; the height of the
+fibre panel (parallelogram) stays constant as the fibre changes length
+(opensim-core ``OpenSim/Actuators/MuscleFixedWidthPennationModel.cpp``;
+Millard et al. 2013, J Biomech Eng 135(2), eq. 8)::
+
+    h = l_opt * sin(alpha_opt)                  (parallelogram height)
+    sin(alpha) = h / l_fiber
+    l_fiber * cos(alpha) + l_tendon = l_mtu     (along-tendon projection)
+
+OpenSim keeps the angle below a maximum pennation angle (property
+``maximum_pennation_angle``, default ``acos(0.1)`` = 84.26 degrees, in both
+Thelen2003Muscle and Millard2012EquilibriumMuscle) and so the fibre above a
+minimum length:
+
+* pennation-model minimum: ``h / sin(maximum_pennation_angle)`` (0 for a
+  muscle without pennation);
+* Millard2012 muscles also clamp at the start of the active force-length curve,
+  ``min_norm_active_fiber_length * l_opt``, and at SimTK's SignificantReal
+  (Millard2012EquilibriumMuscle::extendFinalizeFromProperties);
+* De Groote-Fregly 2016 muscles do not clamp the fibre length in OpenSim; their
+  minimum is the pennation-model one.
+
+Shapes and units
+----------------
+Lengths in m, velocities in m/s, angles in rad. Per-muscle arrays have shape
+``(n_muscles,)``; state arrays broadcast over ``(..., n_muscles)`` (last axis
+muscles), typically ``(n_frames, n_muscles)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bonemech.errors import DataError, ModelError
+
+__all__ = [
+    "DEFAULT_MAXIMUM_PENNATION_ANGLE",
+    "validate_muscle_parameters",
+    "parallelogram_height",
+    "maximum_pennation_angle",
+    "minimum_fiber_length",
+    "minimum_fiber_length_along_tendon",
+    "clamp_fiber_length",
+    "fiber_length_from_mtu",
+    "pennation_angle",
+    "fiber_length_along_tendon",
+    "tendon_length",
+    "fiber_velocity_from_along_tendon",
+    "pennation_angular_velocity",
+    "fiber_velocity_along_tendon",
+]
+
+#: OpenSim's default maximum pennation angle, acos(0.1) (rad).
+DEFAULT_MAXIMUM_PENNATION_ANGLE = math.acos(0.1)
+
+_EPS = float(np.finfo(float).eps)
+_SIGNIFICANT_REAL = _EPS ** (7.0 / 8.0)  # SimTK::SignificantReal
+
+_MILLARD_CLASSES = ("Millard2012EquilibriumMuscle", "Millard2012AccelerationMuscle")
+
+
+def validate_muscle_parameters(params) -> None:
+    """Check the Hill parameters OpenSim requires; raise ModelError naming the muscle.
+
+    Checks (MuscleFixedWidthPennationModel and Muscle property rules): every
+    array has one value per muscle and is finite; ``optimal_fiber_length > 0``;
+    ``0 <= pennation_angle_at_optimal < pi/2``; ``tendon_slack_length >= 0``;
+    ``max_isometric_force > 0``; ``max_contraction_velocity > 0``;
+    ``maximum_pennation_angle`` (when given) in [0, pi/2].
+
+    Raises
+    ------
+    ModelError
+        On the first violation, with the muscle's name, the value found and the fix.
+    """
+    n = params.n_muscles
+    rules = (
+        ("optimal_fiber_length", lambda a: a > 0, "> 0 m", "m"),
+        ("pennation_angle_at_optimal", lambda a: (a >= 0) & (a < math.pi / 2 - _SIGNIFICANT_REAL),
+         "in [0, pi/2) rad (below 90 degrees)", "rad"),
+        ("tendon_slack_length", lambda a: a >= 0, ">= 0 m", "m"),
+        ("max_isometric_force", lambda a: a > 0, "> 0 N", "N"),
+        ("max_contraction_velocity", lambda a: a > 0, "> 0 optimal fibre lengths per second", "l_opt/s"),
+    )
+    for field, ok, expected, unit in rules:
+        a = np.asarray(getattr(params, field), dtype=float)
+        if a.shape != (n,):
+            raise ModelError(
+                f"MuscleParameters.{field}: expected shape ({n},) (one value per muscle), found {a.shape}"
+            )
+        bad = np.flatnonzero(~np.isfinite(a) | ~ok(np.nan_to_num(a, nan=-np.inf)))
+        if bad.size:
+            i = int(bad[0])
+            raise ModelError(
+                f"muscle {params.names[i]!r}: {field} must be {expected}, found {a[i]:g} {unit}; "
+                f"fix the value in the model file"
+            )
+    mx = maximum_pennation_angle(params, validate=False)
+    bad = np.flatnonzero(~((mx >= 0) & (mx <= math.pi / 2)))
+    if bad.size:
+        i = int(bad[0])
+        raise ModelError(
+            f"muscle {params.names[i]!r}: maximum_pennation_angle must be in [0, pi/2] rad, "
+            f"found {mx[i]:g}; fix the value in the model file"
+        )
+
+
+def parallelogram_height(params) -> np.ndarray:
+    """Constant fibre-panel height ``l_opt * sin(alpha_opt)``, shape (n_muscles,), m."""
+    return np.asarray(params.optimal_fiber_length, float) * np.sin(
+        np.asarray(params.pennation_angle_at_optimal, float)
+    )
+
+
+def maximum_pennation_angle(params, validate: bool = True) -> np.ndarray:
+    """Maximum pennation angle per muscle, shape (n_muscles,), rad.
+
+    From ``curve_parameters[i]["maximum_pennation_angle"]`` when the file gives
+    it, otherwise OpenSim's default ``acos(0.1)``.
+    """
+    n = params.n_muscles
+    cps = params.curve_parameters if params.curve_parameters else ({},) * n
+    out = np.array(
+        [float((d or {}).get("maximum_pennation_angle", DEFAULT_MAXIMUM_PENNATION_ANGLE)) for d in cps]
+    )
+    return out
+
+
+def minimum_fiber_length(params, curves=None) -> np.ndarray:
+    """Fibre length below which OpenSim clamps the fibre, shape (n_muscles,), m.
+
+    Parameters
+    ----------
+    params : MuscleParameters
+    curves : CurveSet, optional
+        When given, its ``family`` decides which muscles also clamp at
+        ``min_norm_active_fiber_length * l_opt`` ("millard2012"); otherwise the
+        ``model_class`` decides.
+    """
+    validate_muscle_parameters(params)
+    l_opt = np.asarray(params.optimal_fiber_length, float)
+    h = parallelogram_height(params)
+    mx = maximum_pennation_angle(params)
+    # MuscleFixedWidthPennationModel::extendFinalizeFromProperties
+    pen_min = np.where(mx > _SIGNIFICANT_REAL, h / np.where(mx > 0, np.sin(mx), 1.0), 0.01 * l_opt)
+    if curves is not None:
+        millard = np.array([f == "millard2012" for f in curves.family])
+        active_min = curves.min_norm_fiber_length() * l_opt
+    else:
+        millard = np.array([c in _MILLARD_CLASSES for c in params.model_class])
+        active_min = np.zeros_like(l_opt)
+        if millard.any():
+            from bonemech.muscle.curves import curves_for  # local: avoid a module cycle
+
+            sub = np.flatnonzero(millard)
+            active_min[sub] = curves_for(params.subset(sub)).min_norm_fiber_length() * l_opt[sub]
+    return np.where(millard, np.maximum(_SIGNIFICANT_REAL, np.maximum(active_min, pen_min)), pen_min)
+
+
+def _state(x, n, name):
+    a = np.asarray(x, dtype=float)
+    if a.ndim and a.shape[-1] not in (1, n):
+        raise DataError(f"argument {name}: last axis must be muscles (length {n}), found shape {a.shape}")
+    return a
+
+
+def pennation_angle(l_fiber, params, min_fiber_length=None) -> np.ndarray:
+    """Pennation angle at fibre length ``l_fiber`` (m), shape (..., n_muscles), rad.
+
+    ``asin(h / l_fiber)``, held at the maximum pennation angle when the fibre is
+    at or below its minimum length (MuscleFixedWidthPennationModel::calcPennationAngle);
+    exactly 0 for muscles without pennation.
+    """
+    validate_muscle_parameters(params)
+    n = params.n_muscles
+    l = _state(l_fiber, n, "l_fiber")
+    h = parallelogram_height(params)
+    mx = maximum_pennation_angle(params)
+    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = h / l
+    phi = np.where((l > lmin) & (s < np.sin(mx)), np.arcsin(np.clip(s, -1.0, 1.0)), mx)
+    pennated = np.asarray(params.pennation_angle_at_optimal, float) > _EPS
+    return np.where(pennated, phi, 0.0)
+
+
+def fiber_length_along_tendon(l_fiber, params) -> np.ndarray:
+    """Fibre length projected on the tendon, ``l_fiber * cos(alpha)``, (..., n_muscles), m."""
+    return np.asarray(l_fiber, float) * np.cos(pennation_angle(l_fiber, params))
+
+
+def tendon_length(l_mtu, l_fiber, params) -> np.ndarray:
+    """Tendon length ``l_mtu - l_fiber cos(alpha)``, shape (..., n_muscles), m."""
+    return np.asarray(l_mtu, float) - fiber_length_along_tendon(l_fiber, params)
+
+
+def minimum_fiber_length_along_tendon(params, min_fiber_length=None) -> np.ndarray:
+    """Projection of the minimum fibre length on the tendon, shape (n_muscles,), m."""
+    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    return lmin * np.cos(pennation_angle(lmin, params, min_fiber_length=lmin))
+
+
+def clamp_fiber_length(l_fiber, params, min_fiber_length=None) -> np.ndarray:
+    """``max(l_fiber, minimum fibre length)``, shape (..., n_muscles), m."""
+    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    return np.maximum(np.asarray(l_fiber, float), lmin)
+
+
+def fiber_length_from_mtu(l_mtu, l_tendon, params, min_fiber_length=None) -> np.ndarray:
+    """Fibre length from the musculotendon and tendon lengths (m), shape (..., n_muscles).
+
+    ``sqrt(h^2 + (l_mtu - l_tendon)^2)``; when the along-tendon projection
+    ``l_mtu - l_tendon`` is below the minimum fibre length's projection the
+    minimum fibre length is returned (MuscleFixedWidthPennationModel::calcFiberLength).
+    For a rigid tendon pass ``l_tendon = params.tendon_slack_length``.
+
+    Parameters
+    ----------
+    l_mtu : array_like, (..., n_muscles)
+        Musculotendon (path) length, m.
+    l_tendon : array_like, broadcastable to l_mtu
+        Tendon length, m.
+    min_fiber_length : array_like (n_muscles,), optional
+        Override of :func:`minimum_fiber_length`.
+    """
+    validate_muscle_parameters(params)
+    n = params.n_muscles
+    lm = _state(l_mtu, n, "l_mtu")
+    lt = _state(l_tendon, n, "l_tendon")
+    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    lmin_at = minimum_fiber_length_along_tendon(params, lmin)
+    h = parallelogram_height(params)
+    l_at = lm - lt
+    return np.where(l_at >= lmin_at, np.sqrt(h * h + l_at * l_at), lmin + 0.0 * l_at)
+
+
+def fiber_velocity_from_along_tendon(v_along, l_fiber, params) -> np.ndarray:
+    """Fibre lengthening velocity from its along-tendon velocity (m/s), (..., n_muscles).
+
+    With constant height, ``d/dt(l cos alpha) = v_fiber / cos(alpha)``, so
+    ``v_fiber = v_along * cos(alpha)`` (MuscleFixedWidthPennationModel::calcFiberVelocity,
+    where ``v_along = v_mtu - v_tendon``; for a rigid tendon ``v_along = v_mtu``).
+    """
+    return np.asarray(v_along, float) * np.cos(pennation_angle(l_fiber, params))
+
+
+def pennation_angular_velocity(l_fiber, v_fiber, params) -> np.ndarray:
+    """Rate of change of the pennation angle, ``-(v_fiber / l_fiber) tan(alpha)``, rad/s.
+
+    (MuscleFixedWidthPennationModel::calcPennationAngularVelocity; 0 for
+    muscles without pennation.) Shapes (..., n_muscles).
+    """
+    phi = pennation_angle(l_fiber, params)
+    return -(np.asarray(v_fiber, float) / np.asarray(l_fiber, float)) * np.tan(phi)
+
+
+def fiber_velocity_along_tendon(l_fiber, v_fiber, params) -> np.ndarray:
+    """Along-tendon fibre velocity ``v cos(alpha) - l sin(alpha) d(alpha)/dt``, m/s.
+
+    (MuscleFixedWidthPennationModel::calcFiberVelocityAlongTendon.) Shapes (..., n_muscles).
+    """
+    l = np.asarray(l_fiber, float)
+    v = np.asarray(v_fiber, float)
+    phi = pennation_angle(l, params)
+    dphi = -(v / l) * np.tan(phi)
+    return v * np.cos(phi) - l * np.sin(phi) * dphi

@@ -1,0 +1,232 @@
+"""Static optimization over all frames: pick an exact solver, solve, classify every frame.
+
+Shapes: ``F`` frames, ``M`` muscles, ``A`` actuators, ``C`` coordinates, ``N = M + A``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonemech.errors import DataError, SolverError
+from bonemech.qp.costs import Cost, parse_cost, terms_value
+from bonemech.qp.problem import StaticOptimizationProblem
+from bonemech.qp.results import StaticOptimizationResult
+from bonemech.qp.solvers import (CvxpyFrameSolver, build_standard_qp, check_solver, phase_one,
+                                 separable_form, solve_separable, solve_standard_qp, term_family)
+
+__all__ = ["solve_static_optimization", "choose_solver", "DEFAULT_QP_SOLVER"]
+
+#: fastest exact QP backend on the 92-muscle benchmark (benchmarks/bench_qp.py): daqp's dense
+#: active-set method; clarabel (interior point) is the robust second choice.
+DEFAULT_QP_SOLVER = "daqp"
+
+
+def _default_qp_solver() -> str:
+    import qpsolvers
+
+    for s in (DEFAULT_QP_SOLVER, "clarabel", "highs", "proxsuite", "quadprog", "osqp"):
+        if s in qpsolvers.available_solvers:
+            return s
+    return "cvxpy"
+
+
+def choose_solver(terms, n_frames: int, n_unknowns: int) -> tuple[str, str]:
+    """``(primary, fallback)`` solver names for a list of primitive terms.
+
+    Separable strictly convex powers go to the vectorised ``newton`` path (fallback: a QP
+    backend if every power is quadratic, else cvxpy); linear costs to ``linprog``; other
+    QP-representable costs to :data:`DEFAULT_QP_SOLVER`; the rest to cvxpy.
+    """
+    family = term_family(terms)
+    qp_ok = family in ("linear", "quadratic")
+    sep = separable_form(terms, n_frames, n_unknowns)
+    all_quadratic = family == "separable_candidate" and sep is not None and (sep[2] == 2).all()
+    if sep is not None:
+        return "newton", (_default_qp_solver() if all_quadratic else "cvxpy")
+    if family == "linear":
+        return "linprog", "cvxpy"
+    if qp_ok or all_quadratic:
+        return _default_qp_solver(), "cvxpy"
+    return "cvxpy", "cvxpy"
+
+
+def _describe_infeasible(s, x, problem, scale) -> str:
+    names = problem.coordinate_names
+    need = [f"{names[i]} {s[i]:+.4g}" for i in np.argsort(-np.abs(s)) if abs(s[i]) > 1e-9 * scale][:6]
+    M = problem.n_muscles
+    at_max = [problem.muscle_names[j] for j in np.flatnonzero(x[:M] >= problem.max_activation - 1e-7)]
+    at_min = [problem.muscle_names[j] for j in np.flatnonzero(x[:M] <= problem.min_activation + 1e-7)]
+    msg = f"no activations within the bounds produce the moments; extra generalized force needed: {', '.join(need)}"
+    if at_max:
+        msg += f"; muscles at max activation: {', '.join(at_max[:12])}{' ...' if len(at_max) > 12 else ''}"
+    msg += f"; {len(at_min)} muscle(s) at min activation"
+    return msg
+
+
+def solve_static_optimization(
+    problem: StaticOptimizationProblem,
+    cost: "str | Cost" = "activation:p=2 reserves",
+    solver: str = "auto",
+    *,
+    warm_start: bool = True,
+    progress: bool = True,
+    arrays=None,
+    vectorized: bool = True,
+    tol: float = 1e-10,
+    feasibility_tol: float = 1e-7,
+) -> StaticOptimizationResult:
+    """Solve static optimization frame by frame.
+
+    Parameters
+    ----------
+    problem : StaticOptimizationProblem
+    cost : str or Cost
+        Specification (see :func:`bonemech.qp.costs.parse_cost`); ``"activation:p=P reserves:p=P"``
+        is OpenSim's StaticOptimization cost at ``activation_exponent = P``.
+    solver : str
+        ``"auto"``, ``"newton"`` (vectorised, separable costs), ``"linprog"``, ``"cvxpy"`` or a
+        qpsolvers backend name (see :func:`bonemech.qp.solvers.available_solvers`).
+    warm_start : bool
+        Start each frame from the previous frame's solution (per-frame solvers that accept an
+        initial guess) or multipliers (Newton retries).
+    progress : bool
+        Show a rich progress bar over per-frame solves of more than 100 frames.
+    arrays : mapping, optional
+        Named arrays for the cost specification (``volume``, ``bending_A``, ...).
+    vectorized : bool
+        With ``solver="newton"``: all frames at once (True) or one frame at a time (False; same
+        answers, used to check the batch code).
+    tol : float
+        Newton convergence: ``max|B x - c| <= tol * max(1, max|c|)``.
+    feasibility_tol : float
+        A frame is infeasible when its phase-one extra generalized forces exceed
+        ``feasibility_tol * max(1, max|c|)`` in L1 norm.
+
+    Returns
+    -------
+    StaticOptimizationResult
+        Non-optimal frames have NaN activations, forces and controls.
+    """
+    if not isinstance(problem, StaticOptimizationProblem):
+        raise DataError(f"problem: expected a StaticOptimizationProblem, found {type(problem).__name__}")
+    cost = parse_cost(cost, arrays)
+    solver = check_solver(solver)
+    terms = cost.terms(problem)
+    F, M, A, C, N = (problem.n_frames, problem.n_muscles, problem.n_actuators, problem.n_coords,
+                     problem.n_unknowns)
+    B, c = problem.equality()
+    lo, hi = problem.lower, problem.upper
+    scale = np.maximum(1.0, np.abs(c).max(axis=1))
+
+    primary, fallback = choose_solver(terms, F, N)
+    if solver != "auto":
+        primary = solver
+    family = term_family(terms)
+    if primary == "newton":
+        sep = separable_form(terms, F, N)
+        if sep is None:
+            raise SolverError("solver 'newton' needs a separable, strictly convex cost (every activation "
+                              "and control in exactly one power term with p > 1, e.g. 'activation:p=2 "
+                              "reserves'); found " + repr(cost) + "; use solver='auto'")
+    elif primary == "linprog" and family != "linear":
+        raise SolverError(f"solver 'linprog' needs a linear cost (minmax, p=1 terms); found {cost!r}; "
+                          f"use solver='auto' or a QP solver")
+    elif primary not in ("cvxpy", "newton") and family not in ("linear", "quadratic") and not (
+            family == "separable_candidate" and all(t.p == 2 for t in terms)):
+        raise SolverError(f"solver {primary!r} solves quadratic programs, but the cost {cost!r} has "
+                          f"non-quadratic terms (p > 2); use solver='cvxpy', 'newton' or 'auto'")
+
+    X = np.full((F, N), np.nan)
+    status = np.full(F, "optimal", dtype=object)
+    reason = np.full(F, "", dtype=object)
+    used = np.full(F, primary, dtype=object)
+    p1 = np.full((F, C), np.nan)
+    todo = np.arange(F)
+
+    if primary == "newton":
+        coef, shift, p = sep
+        if vectorized:
+            x, lam, conv, _ = solve_separable(B, c, coef, shift, p, lo, hi, tol=tol)
+        else:
+            x, lam, conv = np.empty((F, N)), np.empty((F, C)), np.zeros(F, bool)
+            for k in range(F):
+                sl = slice(k, k + 1)
+                xk, lk, ck, _ = solve_separable(B[sl], c[sl], coef[sl], shift[sl], p, lo, hi, tol=tol)
+                x[k], lam[k], conv[k] = xk[0], lk[0], ck[0]
+        if warm_start and not conv.all() and conv.any():
+            # retry from the multipliers of the nearest earlier converged frame
+            bad = np.flatnonzero(~conv)
+            good = np.flatnonzero(conv)
+            src = good[np.clip(np.searchsorted(good, bad) - 1, 0, good.size - 1)]
+            xr, lr, cr, _ = solve_separable(B[bad], c[bad], coef[bad], shift[bad], p, lo, hi,
+                                            lam0=lam[src], tol=tol)
+            x[bad[cr]], conv[bad[cr]] = xr[cr], True
+        X[conv] = x[conv]
+        todo = np.flatnonzero(~conv)
+        primary = fallback
+        used[todo] = fallback
+        # a frame Newton could not solve is often infeasible: check that first (one LP)
+        still = []
+        for k in todo:
+            s, xs = phase_one(B[k], c[k], lo, hi)
+            if np.abs(s).sum() > feasibility_tol * scale[k]:
+                status[k], p1[k] = "infeasible", s
+                reason[k] = _describe_infeasible(s, xs, problem, scale[k])
+                used[k] = "phase_one"
+            else:
+                still.append(k)
+        todo = np.asarray(still, dtype=int)
+
+    if todo.size:
+        cvx = CvxpyFrameSolver(terms, C, N, lo, hi) if primary == "cvxpy" else None
+        bar = None
+        if progress and todo.size > 100:
+            from rich.progress import Progress
+
+            bar = Progress(transient=True)
+            bar.start()
+            task = bar.add_task(f"static optimization ({primary})", total=todo.size)
+        prev = None
+        try:
+            for k in todo:
+                init = prev if warm_start else None
+                if cvx is not None:
+                    xk, why = cvx.solve(k, B[k], c[k], init)
+                else:
+                    xk, why = solve_standard_qp(build_standard_qp(terms, k, B[k], c[k], lo, hi), primary, init)
+                if xk is not None:
+                    xk = np.clip(xk, lo, hi)  # solver tolerance; the residual below is honest
+                    if np.abs(B[k] @ xk - c[k]).max() > 1e-6 * scale[k]:
+                        why, xk = f"{primary}: solution violates equilibrium by " \
+                                  f"{np.abs(B[k] @ xk - c[k]).max():.3g}", None
+                if xk is None:
+                    s, xs = phase_one(B[k], c[k], lo, hi)
+                    p1[k] = s
+                    if np.abs(s).sum() > feasibility_tol * scale[k]:
+                        status[k], reason[k] = "infeasible", _describe_infeasible(s, xs, problem, scale[k])
+                    else:
+                        status[k], reason[k] = "solver_failed", why
+                    prev = None
+                else:
+                    X[k] = xk
+                    prev = xk
+                if bar is not None:
+                    bar.advance(task)
+        finally:
+            if bar is not None:
+                bar.stop()
+
+    ok = status == "optimal"
+    X[~ok] = np.nan
+    a, e = X[:, :M], X[:, M:]
+    Fm = problem.passive + a * problem.capacity
+    residual = np.einsum("kcn,kn->kc", B, X) - c
+    value = np.full(F, np.nan)
+    if ok.any():
+        value[ok] = terms_value(terms, np.where(ok[:, None], X, 0.0))[ok]
+    return StaticOptimizationResult(
+        time=problem.time.copy(), activations=a, forces=Fm, reserve_controls=e,
+        reserve_forces=e * problem.optimal_force, status=status.astype(str), status_reason=reason.astype(str),
+        residual=residual, cost=value, phase_one=p1, solver=used.astype(str),
+        muscle_names=problem.muscle_names, actuator_names=problem.actuator_names,
+        coordinate_names=problem.coordinate_names)

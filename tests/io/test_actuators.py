@@ -1,0 +1,161 @@
+"""Tests of bonemech.io.actuators against opensim.ForceSet."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import opensim
+import pytest
+
+from bonemech.errors import DataError
+from bonemech.io.actuators import (
+    ActuatorSet,
+    CoordinateActuator,
+    PointActuator,
+    TorqueActuator,
+    read_actuators,
+    write_actuators,
+)
+
+
+def _v(vec) -> tuple:
+    return tuple(vec.get(i) for i in range(3))
+
+
+def _assert_matches_opensim(aset: ActuatorSet, path):
+    fs = opensim.ForceSet(str(path))
+    assert fs.getSize() == len(aset)
+    for i, a in enumerate(aset.actuators):
+        f = fs.get(i)
+        assert f.getName() == a.name
+        assert f.getConcreteClassName() == type(a).__name__
+        assert f.get_appliesForce() == a.enabled
+        if isinstance(a, CoordinateActuator):
+            o = opensim.CoordinateActuator.safeDownCast(f)
+            assert o.get_coordinate() == a.coordinate
+        elif isinstance(a, PointActuator):
+            o = opensim.PointActuator.safeDownCast(f)
+            assert o.get_body() == a.body
+            assert _v(o.get_point()) == a.point
+            assert _v(o.get_direction()) == a.direction
+            assert o.get_point_is_global() == a.point_is_global
+            assert o.get_force_is_global() == a.force_is_global
+        else:
+            o = opensim.TorqueActuator.safeDownCast(f)
+            assert o.get_bodyA() == a.bodyA
+            has_b = o.getPropertyByName("bodyB").size() > 0
+            assert (o.get_bodyB() if has_b else None) == a.bodyB
+            assert _v(o.get_axis()) == a.axis
+            assert o.get_torque_is_global() == a.torque_is_global
+        assert o.get_optimal_force() == a.optimal_force
+        assert o.get_min_control() == a.min_control
+        assert o.get_max_control() == a.max_control
+
+
+@pytest.mark.parametrize(
+    "rel",
+    ["gait2392/gait2392_SO_weak_Residual_Actuators.xml", "gait10dof18musc/gait10dof_Reserve_Actuators.xml"],
+)
+def test_reference_files_match_opensim(shared_data, rel):
+    path = shared_data / "opensim" / rel
+    aset = read_actuators(path)
+    assert len(aset) > 3
+    _assert_matches_opensim(aset, path)
+    n = len(aset)
+    assert aset.optimal_force.shape == (n,) and aset.min_control.shape == (n,) and aset.max_control.shape == (n,)
+    assert len(aset.coordinate_actuators) + len(aset.point_actuators) + len(aset.torque_actuators) == n
+    assert aset.names == tuple(a.name for a in aset.actuators)
+
+
+def test_gait2392_residuals(gait2392_dir):
+    aset = read_actuators(gait2392_dir / "gait2392_SO_weak_Residual_Actuators.xml")
+    fx = aset.get("FX")
+    assert isinstance(fx, PointActuator) and fx.body == "pelvis" and fx.direction == (-1.0, -0.0, -0.0)
+    assert [a.name for a in aset.point_actuators] == ["FX", "FY", "FZ"]
+    assert [a.name for a in aset.torque_actuators] == ["MX", "MY", "MZ"]
+    with pytest.raises(DataError, match=r"no actuator named 'nope'"):
+        aset.get("nope")
+
+
+DEFAULTS_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<OpenSimDocument Version="20302">
+<ForceSet name="t">
+<defaults>
+<CoordinateActuator name="default"><optimal_force>300</optimal_force><min_control>-5</min_control></CoordinateActuator>
+<PointActuator name="default"><direction>0 -1 0</direction></PointActuator>
+</defaults>
+<objects>
+<CoordinateActuator name="a"><coordinate>knee_angle_r</coordinate></CoordinateActuator>
+<CoordinateActuator name="b"><coordinate>hip_flexion_r</coordinate><optimal_force>7</optimal_force><max_control>2</max_control></CoordinateActuator>
+<PointActuator name="p"><body>pelvis</body><isDisabled>true</isDisabled></PointActuator>
+<TorqueActuator name="t"><bodyA>pelvis</bodyA></TorqueActuator>
+</objects>
+</ForceSet>
+</OpenSimDocument>
+"""
+
+
+def test_defaults_template_and_opensim_defaults(tmp_path):
+    path = tmp_path / "defs.xml"
+    path.write_text(DEFAULTS_XML)
+    aset = read_actuators(path)
+    _assert_matches_opensim(aset, path)  # OpenSim applies <defaults> too
+    a, b, p, t = aset.actuators
+    assert (a.optimal_force, a.min_control, a.max_control) == (300.0, -5.0, math.inf)
+    assert (b.optimal_force, b.min_control, b.max_control) == (7.0, -5.0, 2.0)
+    assert p.direction == (0.0, -1.0, 0.0) and not p.enabled
+    assert t.bodyB is None and t.axis == (0.0, 0.0, 1.0) and t.torque_is_global
+    np.testing.assert_array_equal(aset.enabled, [True, True, False, True])
+
+
+def test_write_round_trip_and_model_load(tmp_path, gait10dof_dir):
+    src = read_actuators(gait10dof_dir / "gait10dof_Reserve_Actuators.xml")
+    extra = (
+        CoordinateActuator("extra_knee", "knee_angle_r", optimal_force=123.456789012345, min_control=-0.3, max_control=0.7),
+        TorqueActuator("tq", "pelvis", "ground", axis=(0.1, 0.2, 0.3), torque_is_global=False, optimal_force=2.5),
+        PointActuator("pa", "torso", point=(0.01, 0.02, -0.03), point_is_global=True, direction=(0, 0, 1),
+                      force_is_global=False, enabled=False),
+    )
+    mine = ActuatorSet(src.actuators + extra, name="mine")
+    out = tmp_path / "acts.xml"
+    write_actuators(out, mine)
+    back = read_actuators(out)
+    assert back.names == mine.names
+    for x, y in zip(back.actuators, mine.actuators):
+        assert x.__class__ is y.__class__
+        assert {k: v for k, v in vars(x).items() if k != "line"} == {k: v for k, v in vars(y).items() if k != "line"}
+    _assert_matches_opensim(back, out)
+    # OpenSim can add the written actuators to a model and build the system.
+    model = opensim.Model(str(gait10dof_dir / "subject01.osim"))
+    fs = opensim.ForceSet(str(out))
+    for i in range(fs.getSize()):
+        model.addForce(fs.get(i).clone())
+    model.initSystem()
+    assert model.getForceSet().contains("extra_knee")
+
+
+def test_errors(tmp_path):
+    p = tmp_path / "bad.xml"
+    p.write_text(DEFAULTS_XML.replace('<TorqueActuator name="t"><bodyA>pelvis</bodyA></TorqueActuator>',
+                                      '<Thelen2003Muscle name="soleus_r"></Thelen2003Muscle>'))
+    with pytest.raises(DataError, match=r"<Thelen2003Muscle name=\"soleus_r\"> \(.*bad\.xml, line 12\): unsupported element type"):
+        read_actuators(p)
+    p.write_text(DEFAULTS_XML.replace("<coordinate>knee_angle_r</coordinate>", ""))
+    with pytest.raises(DataError, match=r"<CoordinateActuator name=\"a\"> .*line 9.*<coordinate> is missing"):
+        read_actuators(p)
+    p.write_text(DEFAULTS_XML.replace("<optimal_force>7</optimal_force>", "<optimal_force>seven</optimal_force>"))
+    with pytest.raises(DataError, match=r"<optimal_force>.*expected a number, found 'seven'"):
+        read_actuators(p)
+    p.write_text(DEFAULTS_XML.replace("<direction>0 -1 0</direction>", "<direction>0 -1</direction>"))
+    with pytest.raises(DataError, match=r"<direction>.*expected 3 numbers, found '0 -1'"):
+        read_actuators(p)
+    p.write_text("<OpenSimDocument><Model/></OpenSimDocument>")
+    with pytest.raises(DataError, match=r"no <ForceSet> element"):
+        read_actuators(p)
+    with pytest.raises(DataError, match="file not found"):
+        read_actuators(tmp_path / "none.xml")
+    with pytest.raises(DataError, match=r"duplicate actuator names \['x'\]"):
+        ActuatorSet((CoordinateActuator("x", "a"), CoordinateActuator("x", "b")))
+    with pytest.raises(DataError, match=r"actuator name 'a b' is not a valid OpenSim name"):
+        write_actuators(tmp_path / "o.xml", ActuatorSet((CoordinateActuator("a b", "q"),)))
