@@ -150,7 +150,10 @@ def path_points(model: Model, kin: Kinematics) -> PathPoints:
         local = local.copy()
         for i, loc in _moving_local(model, table, q).items():
             local[:, i] = loc
-    pos = np.einsum("fpij,fpj->fpi", kin.R[:, table.body], local) + kin.p[:, table.body]
+    pos = np.empty((F, P, 3))
+    for b in np.unique(table.body):  # one batched matmul per body, not per point
+        sel = np.flatnonzero(table.body == b)
+        pos[:, sel] = local[:, sel] @ np.transpose(kin.R[:, b], (0, 2, 1)) + kin.p[:, b][:, None, :]
     active = np.ones((F, P), dtype=bool)
     if table.conditional.any():
         ci = np.flatnonzero(table.conditional)
@@ -202,14 +205,17 @@ def partial_moment_arms(model: Model, kin: Kinematics, pts: PathPoints) -> np.nd
         prev = pts.prev[:, cand]
         valid = prev >= 0
         bprev = table.body[np.maximum(prev, 0)]  # (F, Q)
-        s = A[:, table.body[cand]][None, :, :] - np.transpose(A[:, bprev], (1, 0, 2))  # (F, C, Q)
-        s = np.where(valid[:, None, :], s, 0.0)
+        At = A.T  # (B, C)
+        s = At[table.body[cand]][None, :, :] - At[bprev]  # (F, Q, C): +1/-1 where k moves one end only
+        s *= valid[:, :, None]
         c2 = np.cross(Pq, u)
         G = u @ np.transpose(kin.vel, (0, 2, 1)) + c2 @ np.transpose(kin.omega, (0, 2, 1))  # (F, Q, C)
-        contrib = np.transpose(s, (0, 2, 1)) * G  # (F, Q, C)
-        inc = np.zeros((cand.size, M))
-        inc[np.arange(cand.size), table.muscle[cand]] = 1.0
-        out -= np.einsum("fqc,qm->fmc", contrib, inc)
+        contrib = s * G  # (F, Q, C)
+        # candidates are in muscle order: sum each muscle's run of candidates
+        mus = table.muscle[cand]
+        first = np.flatnonzero(np.r_[True, mus[1:] != mus[:-1]])
+        summed = np.add.reduceat(np.ascontiguousarray(np.transpose(contrib, (1, 0, 2))), first, axis=0)
+        out[:, mus[first], :] -= np.transpose(summed, (1, 0, 2))
     if table.moving:
         dloc = _moving_local(model, table, kin.q, deriv=1)
         for i, dl in dloc.items():

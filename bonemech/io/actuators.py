@@ -13,6 +13,9 @@ Semantics carried over from OpenSim 4.6 (checked against ``opensim.ForceSet``):
   ``point_is_global`` false, ``direction`` (1, 0, 0), ``force_is_global``
   false; TorqueActuator ``axis`` (0, 0, 1), ``torque_is_global`` true,
   ``bodyB`` optional.
+  (OpenSim itself keeps templates in process-global state, so in one process a
+  file may inherit template values of a file read earlier; we read each file
+  on its own, as a fresh OpenSim process does.)
 * ``isDisabled=true`` (3.x) or ``appliesForce=false`` (4.x) disables an actuator.
 * The actuator's force is ``control * optimal_force`` (N or N m).
 
@@ -22,7 +25,7 @@ Array shapes: ``ActuatorSet.optimal_force`` etc. are (n_actuators,), file order.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Union
 from xml.sax.saxutils import escape, quoteattr

@@ -62,7 +62,7 @@ def _fmt(a: np.ndarray, limit: int = 6) -> str:
     return "[" + ", ".join(vals) + "]"
 
 
-def _frozen(a, what: str) -> np.ndarray:
+def _frozen(a) -> np.ndarray:
     """Copy ``a`` into a read-only 1-d float array."""
     arr = np.array(a, dtype=float).reshape(-1)
     arr.setflags(write=False)
@@ -179,7 +179,7 @@ class PolynomialFunction(Function):
     __slots__ = ("coefficients",)
 
     def __init__(self, coefficients):
-        c = _frozen(coefficients, "coefficients")
+        c = _frozen(coefficients)
         if c.size == 0:
             raise ModelError("PolynomialFunction: coefficients must hold at least one number, found none")
         self._set(coefficients=c)
@@ -370,10 +370,8 @@ class _SimmCubic(Function):
         xv = x.reshape(-1)
         # Interior: polynomial of the interval found by OpenSim's bisection.
         inside = (xv >= xk[0]) & (xv <= xk[-1])
-        if n < 3:
-            k = np.zeros(xv.shape, dtype=np.intp)
-        else:
-            k = np.zeros(xv.shape, dtype=np.intp)
+        k = np.zeros(xv.shape, dtype=np.intp)
+        if n >= 3:  # with 2 knots OpenSim always uses interval 0
             k[inside] = _bisect_simm(xk, xv[inside])
         dx = xv - xk[k]
         if deriv == 0:
@@ -542,10 +540,11 @@ class PiecewiseConstantFunction(Function):
         xv = x.reshape(-1)
         low = (xv < xk[0]) | (np.abs(xv - xk[0]) <= _ROUNDOFF_ERROR)
         high = ~low & ((xv > xk[-1]) | (np.abs(xv - xk[-1]) <= _ROUNDOFF_ERROR))
-        mid = ~low & ~high
+        mid = ~low & ~high & ~np.isnan(xv)
         out = np.where(low, yk[0], yk[-1])
         if mid.any():
             out[mid] = yk[_bisect_simm(xk, xv[mid])]
+        out[np.isnan(xv)] = np.nan
         return out.reshape(x.shape)
 
     def __repr__(self):
@@ -591,8 +590,11 @@ class GCVSpline(Function):
     degree 2m-1 (m = half order): derivatives m .. 2m-2 vanish at both end
     knots. Beyond the end knots it continues as the end knot's Taylor
     polynomial of degree m-1 (constant for degree 1, the tangent line for
-    degree 3, a parabola for degree 5), as SimTK::Spline does. Smoothing
-    (error variance other than 0) is not supported.
+    degree 3, a parabola for degree 5), as SimTK::Spline does; that
+    extension already applies at the last knot (so a degree-1 spline has slope
+    0 there, as in OpenSim). Smoothing (error variance other than 0) is not
+    supported. Degree 7 interpolation is ill-conditioned: with widely spread
+    knots OpenSim's GCVSPL and this fit can differ in the 6th digit.
 
     Parameters
     ----------
@@ -639,7 +641,9 @@ class GCVSpline(Function):
         xk = self.x
         xv = x.reshape(-1)
         out = np.asarray(self._spline(np.clip(xv, xk[0], xk[-1]), deriv), dtype=float)
-        for mask, x0, taylor in ((xv < xk[0], xk[0], self._left), (xv > xk[-1], xk[-1], self._right)):
+        # SimTK::Spline switches to the right extension at the last knot itself
+        # (visible for degree 1, whose slope there is 0 in OpenSim).
+        for mask, x0, taylor in ((xv < xk[0], xk[0], self._left), (xv >= xk[-1], xk[-1], self._right)):
             if mask.any():
                 # deriv-th derivative of sum_j taylor[j] (x - x0)^j.
                 dx = xv[mask] - x0
@@ -808,7 +812,8 @@ _PARSERS: dict[str, Callable] = {
     "MultiplierFunction": _parse_multiplier,
 }
 
-SUPPORTED_TYPES: tuple[str, ...] = ()  # filled in at the end of the module
+#: Tags :func:`function_from_xml` understands.
+SUPPORTED_TYPES: tuple[str, ...] = tuple(sorted(_PARSERS))
 
 
 def function_from_xml(node) -> Function:
@@ -869,5 +874,3 @@ def _is_object_tag(tag: str) -> bool:
     """OpenSim object (class) elements start upper-case; properties are lower_case."""
     return tag[:1].isupper()
 
-
-SUPPORTED_TYPES = tuple(sorted(_PARSERS))

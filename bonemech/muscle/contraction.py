@@ -51,26 +51,11 @@ def get_curves(params, curves=None):
 
 
 def validate(params) -> None:
-    """ModelError naming the muscle for nonsense Hill parameters."""
-    names = params.names
-    checks = (
-        ("optimal_fiber_length", np.asarray(params.optimal_fiber_length, float), lambda x: x > 0, "> 0 m"),
-        ("max_isometric_force", np.asarray(params.max_isometric_force, float), lambda x: x > 0, "> 0 N"),
-        ("tendon_slack_length", np.asarray(params.tendon_slack_length, float), lambda x: x >= 0, ">= 0 m"),
-        ("pennation_angle_at_optimal", np.asarray(params.pennation_angle_at_optimal, float),
-         lambda x: (x >= 0) & (x < np.pi / 2), "in [0, 90) deg"),
-        ("max_contraction_velocity", np.asarray(params.max_contraction_velocity, float), lambda x: x > 0,
-         "> 0 optimal fibre lengths/s"),
-    )
-    for field, x, ok, want in checks:
-        bad = np.flatnonzero(~(ok(x) & np.isfinite(x)))
-        if bad.size:
-            i = bad[0]
-            raise ModelError(
-                f"muscle {names[i]!r}: {field} must be {want}; found {x[i]!r}"
-                + (f" (and {bad.size - 1} more muscles)" if bad.size > 1 else "")
-                + "; fix the muscle's parameters in the model"
-            )
+    """ModelError naming the muscle for nonsense Hill parameters
+    (:func:`bonemech.muscle.pennation.validate_muscle_parameters`)."""
+    from bonemech.muscle.pennation import validate_muscle_parameters
+
+    validate_muscle_parameters(params)
 
 
 def _pen_height(params) -> np.ndarray:
@@ -182,6 +167,7 @@ def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None
     lm = np.array(lm, dtype=float)
 
     tol = 1e-9 * F0
+    r_prev = np.full(shape, np.inf)
     for _ in range(_NEWTON_MAXITER):
         x = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
         cos_a = x / lm
@@ -212,7 +198,9 @@ def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None
         lm_hi = np.where(~pos & ~done, lm, lm_hi)
         with np.errstate(divide="ignore", invalid="ignore"):
             step = lm - r / dr
-        bad = ~np.isfinite(step) | (step <= lm_lo) | (step >= lm_hi)
+        # bisect when Newton leaves the bracket or stalls (kinks of the curves)
+        bad = ~np.isfinite(step) | (step <= lm_lo) | (step >= lm_hi) | (np.abs(r) > 0.5 * r_prev)
+        r_prev = np.abs(r)
         lm = np.where(done, lm, np.where(bad, 0.5 * (lm_lo + lm_hi), step))
     else:
         worst = np.unravel_index(np.argmax(np.abs(r) / F0), r.shape)
@@ -310,6 +298,7 @@ def integrate_contraction(
     tau_act=None,
     tau_deact=None,
     activation_form: str = "thelen",
+    substeps: int = 1,
 ) -> ContractionResult:
     """Integrate activation and contraction dynamics along a given l_MTU(t).
 
@@ -330,6 +319,8 @@ def integrate_contraction(
         Fibre length from geometry (l_T = l_s), force from the Hill relations.
     tau_act, tau_deact : overrides of the activation time constants (s)
     activation_form : {"thelen", "constant"}, see :mod:`bonemech.muscle.activation`
+    substeps : int
+        Backward-Euler steps per frame interval (l_MTU interpolated linearly).
 
     Returns
     -------
@@ -338,8 +329,11 @@ def integrate_contraction(
     Notes
     -----
     Activation is integrated exactly per step; the fibre length by backward
-    Euler with a[k+1] (first order in dt; at 100 Hz the tendon force differs
-    from a Radau solution by < 1% of F_max, tests/muscle/test_contraction.py).
+    Euler with the activation at the end of the step (first order in dt). The
+    error is largest when activation jumps: for u stepping 0 -> 1 with
+    tau_act = 10 ms, 100 Hz frames give up to ~11% of F_max during the rise
+    (vs. Radau), 1% within 0.1 s after it; ``substeps=10`` brings the peak
+    below 2% (tests/muscle/test_contraction.py).
     """
     validate(params)
     curves = get_curves(params, curves)
@@ -352,6 +346,9 @@ def integrate_contraction(
     a = np.empty((n_f, n_m))
     a[0] = a_min if a0 is None else np.broadcast_to(np.asarray(a0, float), (n_m,))
     dts = np.diff(t)
+    if int(substeps) < 1:
+        raise DataError(f"substeps must be an integer >= 1; found {substeps!r}")
+    ns = int(substeps)
     for k in range(n_f - 1):
         a[k + 1] = activation_step(a[k], u[k], dts[k], ta, td, activation_form, a_min)
 
@@ -369,9 +366,17 @@ def integrate_contraction(
     )
     for k in range(n_f - 1):  # sequential in time
         guess = lm[k] if k == 0 else 2 * lm[k] - lm[k - 1]  # linear predictor
-        lm[k + 1] = _solve_fiber_length(
-            params, curves, l[k + 1], a[k + 1], lm_prev=lm[k], dt=dts[k], guess=guess
-        )
+        if ns == 1:
+            lm[k + 1] = _solve_fiber_length(
+                params, curves, l[k + 1], a[k + 1], lm_prev=lm[k], dt=dts[k], guess=guess
+            )
+            continue
+        h_, ak, lk = dts[k] / ns, a[k], lm[k]
+        for j in range(1, ns + 1):
+            ak = activation_step(ak, u[k], h_, ta, td, activation_form, a_min)
+            lj = l[k] + (l[k + 1] - l[k]) * (j / ns)
+            lk = _solve_fiber_length(params, curves, lj, ak, lm_prev=lk, dt=h_, guess=lk)
+        lm[k + 1] = lk
     vf = _backward_diff(lm, t)
     ff = fiber_forces(params, curves, lm, a, None, l)
     return ContractionResult(t, u, a, lm, vf, ff.tendon_force, ff.passive_along_tendon)

@@ -43,6 +43,7 @@ __all__ = [
     "parallelogram_height",
     "maximum_pennation_angle",
     "minimum_fiber_length",
+    "pennation_minimum_fiber_length",
     "minimum_fiber_length_along_tendon",
     "clamp_fiber_length",
     "fiber_length_from_mtu",
@@ -99,7 +100,7 @@ def validate_muscle_parameters(params) -> None:
                 f"muscle {params.names[i]!r}: {field} must be {expected}, found {a[i]:g} {unit}; "
                 f"fix the value in the model file"
             )
-    mx = maximum_pennation_angle(params, validate=False)
+    mx = maximum_pennation_angle(params)
     bad = np.flatnonzero(~((mx >= 0) & (mx <= math.pi / 2)))
     if bad.size:
         i = int(bad[0])
@@ -116,7 +117,7 @@ def parallelogram_height(params) -> np.ndarray:
     )
 
 
-def maximum_pennation_angle(params, validate: bool = True) -> np.ndarray:
+def maximum_pennation_angle(params) -> np.ndarray:
     """Maximum pennation angle per muscle, shape (n_muscles,), rad.
 
     From ``curve_parameters[i]["maximum_pennation_angle"]`` when the file gives
@@ -130,8 +131,25 @@ def maximum_pennation_angle(params, validate: bool = True) -> np.ndarray:
     return out
 
 
+def pennation_minimum_fiber_length(params) -> np.ndarray:
+    """The pennation model's minimum fibre length, shape (n_muscles,), m.
+
+    ``h / sin(maximum_pennation_angle)``, or ``0.01 l_opt`` when the maximum
+    angle is 0 (MuscleFixedWidthPennationModel::extendFinalizeFromProperties).
+    The pennation functions of this module use this bound.
+    """
+    l_opt = np.asarray(params.optimal_fiber_length, float)
+    h = parallelogram_height(params)
+    mx = maximum_pennation_angle(params)
+    return np.where(mx > _SIGNIFICANT_REAL, h / np.where(mx > 0, np.sin(mx), 1.0), 0.01 * l_opt)
+
+
 def minimum_fiber_length(params, curves=None) -> np.ndarray:
-    """Fibre length below which OpenSim clamps the fibre, shape (n_muscles,), m.
+    """Fibre length below which the muscle class clamps the fibre, shape (n_muscles,), m.
+
+    The pennation model's minimum, raised for Millard2012 muscles to
+    ``max(SignificantReal, min_norm_active_fiber_length * l_opt, ...)``. Apply it
+    with :func:`clamp_fiber_length`.
 
     Parameters
     ----------
@@ -143,10 +161,7 @@ def minimum_fiber_length(params, curves=None) -> np.ndarray:
     """
     validate_muscle_parameters(params)
     l_opt = np.asarray(params.optimal_fiber_length, float)
-    h = parallelogram_height(params)
-    mx = maximum_pennation_angle(params)
-    # MuscleFixedWidthPennationModel::extendFinalizeFromProperties
-    pen_min = np.where(mx > _SIGNIFICANT_REAL, h / np.where(mx > 0, np.sin(mx), 1.0), 0.01 * l_opt)
+    pen_min = pennation_minimum_fiber_length(params)
     if curves is not None:
         millard = np.array([f == "millard2012" for f in curves.family])
         active_min = curves.min_norm_fiber_length() * l_opt
@@ -168,7 +183,7 @@ def _state(x, n, name):
     return a
 
 
-def pennation_angle(l_fiber, params, min_fiber_length=None) -> np.ndarray:
+def pennation_angle(l_fiber, params) -> np.ndarray:
     """Pennation angle at fibre length ``l_fiber`` (m), shape (..., n_muscles), rad.
 
     ``asin(h / l_fiber)``, held at the maximum pennation angle when the fibre is
@@ -180,7 +195,7 @@ def pennation_angle(l_fiber, params, min_fiber_length=None) -> np.ndarray:
     l = _state(l_fiber, n, "l_fiber")
     h = parallelogram_height(params)
     mx = maximum_pennation_angle(params)
-    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    lmin = pennation_minimum_fiber_length(params)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = h / l
     phi = np.where((l > lmin) & (s < np.sin(mx)), np.arcsin(np.clip(s, -1.0, 1.0)), mx)
@@ -199,13 +214,19 @@ def tendon_length(l_mtu, l_fiber, params) -> np.ndarray:
 
 
 def minimum_fiber_length_along_tendon(params, min_fiber_length=None) -> np.ndarray:
-    """Projection of the minimum fibre length on the tendon, shape (n_muscles,), m."""
-    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
-    return lmin * np.cos(pennation_angle(lmin, params, min_fiber_length=lmin))
+    """Projection of a minimum fibre length on the tendon, shape (n_muscles,), m.
+
+    Default: the pennation model's minimum (projected at the maximum angle).
+    """
+    lmin = pennation_minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    return lmin * np.cos(pennation_angle(lmin, params))
 
 
 def clamp_fiber_length(l_fiber, params, min_fiber_length=None) -> np.ndarray:
-    """``max(l_fiber, minimum fibre length)``, shape (..., n_muscles), m."""
+    """``max(l_fiber, minimum fibre length)``, shape (..., n_muscles), m.
+
+    Default bound: the muscle class's :func:`minimum_fiber_length`.
+    """
     lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
     return np.maximum(np.asarray(l_fiber, float), lmin)
 
@@ -225,13 +246,15 @@ def fiber_length_from_mtu(l_mtu, l_tendon, params, min_fiber_length=None) -> np.
     l_tendon : array_like, broadcastable to l_mtu
         Tendon length, m.
     min_fiber_length : array_like (n_muscles,), optional
-        Override of :func:`minimum_fiber_length`.
+        Lower bound; default the pennation model's minimum
+        (:func:`pennation_minimum_fiber_length`), as OpenSim's pennation model.
+        Pass :func:`minimum_fiber_length` for the muscle class's clamp.
     """
     validate_muscle_parameters(params)
     n = params.n_muscles
     lm = _state(l_mtu, n, "l_mtu")
     lt = _state(l_tendon, n, "l_tendon")
-    lmin = minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
+    lmin = pennation_minimum_fiber_length(params) if min_fiber_length is None else np.asarray(min_fiber_length, float)
     lmin_at = minimum_fiber_length_along_tendon(params, lmin)
     h = parallelogram_height(params)
     l_at = lm - lt

@@ -33,20 +33,20 @@ def _default_qp_solver() -> str:
 def choose_solver(terms, n_frames: int, n_unknowns: int) -> tuple[str, str]:
     """``(primary, fallback)`` solver names for a list of primitive terms.
 
-    Separable strictly convex powers go to the vectorised ``newton`` path (fallback: a QP
-    backend if every power is quadratic, else cvxpy); linear costs to ``linprog``; other
-    QP-representable costs to :data:`DEFAULT_QP_SOLVER`; the rest to cvxpy.
+    Measured on benchmarks/bench_qp.py (1500 frames, 92 muscles, 23 coordinates, p = 2):
+    daqp 0.26 ms a frame, the vectorised Newton path 0.3-0.4 ms, osqp 1.2 ms, clarabel 1.8 ms,
+    highs 3.9 ms, cvxpy 7 ms. Hence: QP-representable costs (p in {1, 2}, least squares, min/max
+    blends) go to :data:`DEFAULT_QP_SOLVER`; separable costs with other exponents (p = 3, 5, ...)
+    to the vectorised ``newton`` path with cvxpy for the frames it does not converge on; purely
+    linear costs to ``linprog`` (HiGHS); anything else to cvxpy (Clarabel).
     """
     family = term_family(terms)
-    qp_ok = family in ("linear", "quadratic")
-    sep = separable_form(terms, n_frames, n_unknowns)
-    all_quadratic = family == "separable_candidate" and sep is not None and (sep[2] == 2).all()
-    if sep is not None:
-        return "newton", (_default_qp_solver() if all_quadratic else "cvxpy")
     if family == "linear":
         return "linprog", "cvxpy"
-    if qp_ok or all_quadratic:
-        return _default_qp_solver(), "cvxpy"
+    if family == "quadratic" or (family == "separable_candidate" and all(t.p == 2 for t in terms)):
+        return _default_qp_solver(), "clarabel"
+    if separable_form(terms, n_frames, n_unknowns) is not None:
+        return "newton", "cvxpy"
     return "cvxpy", "cvxpy"
 
 
@@ -199,6 +199,13 @@ def solve_static_optimization(
                     if np.abs(B[k] @ xk - c[k]).max() > 1e-6 * scale[k]:
                         why, xk = f"{primary}: solution violates equilibrium by " \
                                   f"{np.abs(B[k] @ xk - c[k]).max():.3g}", None
+                if xk is None and fallback not in (primary, "cvxpy"):
+                    # a second exact backend before giving the frame up
+                    xk2, why2 = solve_standard_qp(build_standard_qp(terms, k, B[k], c[k], lo, hi), fallback)
+                    if xk2 is not None and np.abs(B[k] @ np.clip(xk2, lo, hi) - c[k]).max() <= 1e-6 * scale[k]:
+                        xk, used[k] = np.clip(xk2, lo, hi), fallback
+                    else:
+                        why = f"{why}; {why2}" if why2 else why
                 if xk is None:
                     s, xs = phase_one(B[k], c[k], lo, hi)
                     p1[k] = s

@@ -48,6 +48,9 @@ _SOLVER_OPTIONS = {
 }
 
 
+_CVXPY_OPTIONS = {"CLARABEL": dict(tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-11)}
+
+
 def available_solvers() -> list[str]:
     """Names usable as ``solver=``: bonemech's own and qpsolvers' installed backends."""
     import qpsolvers
@@ -367,8 +370,10 @@ class CvxpyFrameSolver:
                 if used.size == 0:
                     continue
                 cf = cp.Parameter(used.size, nonneg=True)
-                d = cp.Parameter(used.size)
-                z = self.x[used] + d
+                # a parameter shift inside the power would break DPP (parameter times a
+                # parameter-dependent atom), so it is a parameter only when it is not all zero
+                d = cp.Parameter(used.size) if t.shift[:, used].any() else None
+                z = self.x[used] if d is None else self.x[used] + d
                 e = cp.abs(z) if t.p == 1 else (cp.square(z) if t.p == 2 else cp.power(cp.abs(z), t.p))
                 expr = expr + cf @ e
                 self._params.append((t, "power", used, cf, d))
@@ -394,13 +399,17 @@ class CvxpyFrameSolver:
         self.B.value, self.c.value = B_k, c_k
         for t, kind, used, a, b in self._params:
             if kind == "power":
-                a.value, b.value = t.coef[k, used], t.shift[k, used]
+                a.value = t.coef[k, used]
+                if b is not None:
+                    b.value = t.shift[k, used]
             else:
                 a.value, b.value = t.G[k], t.h[k]
         if initvals is not None:
             self.x.value = initvals
         try:
-            self.problem.solve(solver=self.solver)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self.problem.solve(solver=self.solver, **_CVXPY_OPTIONS.get(self.solver, {}))
         except cp.error.SolverError as exc:
             return None, f"cvxpy ({self.solver}): {exc}"
         if self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.x.value is not None:

@@ -96,15 +96,53 @@ DEFAULTS_XML = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
+_FRESH_OPENSIM = """
+import json, sys, opensim
+fs = opensim.ForceSet(sys.argv[1])
+out = []
+for i in range(fs.getSize()):
+    f = fs.get(i)
+    k = f.getConcreteClassName()
+    o = getattr(opensim, k).safeDownCast(f)
+    d = dict(name=f.getName(), enabled=f.get_appliesForce(), optimal_force=o.get_optimal_force(),
+             min_control=o.get_min_control(), max_control=o.get_max_control())
+    v = lambda x: [x.get(j) for j in range(3)]
+    if k == "PointActuator":
+        d.update(point=v(o.get_point()), direction=v(o.get_direction()),
+                 point_is_global=o.get_point_is_global(), force_is_global=o.get_force_is_global())
+    if k == "TorqueActuator":
+        d.update(axis=v(o.get_axis()), torque_is_global=o.get_torque_is_global())
+    out.append(d)
+print("JSON" + json.dumps(out))
+"""
+
+
+def _opensim_in_fresh_process(path):
+    # OpenSim keeps <defaults> templates in process-global state (a later file
+    # inherits template values of an earlier one), so compare in a new process.
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", _FRESH_OPENSIM, str(path)], capture_output=True, text=True, check=True)
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("JSON"))
+    return json.loads(line[4:].replace("Infinity", "1e999"))
+
+
 def test_defaults_template_and_opensim_defaults(tmp_path):
     path = tmp_path / "defs.xml"
     path.write_text(DEFAULTS_XML)
     aset = read_actuators(path)
-    _assert_matches_opensim(aset, path)  # OpenSim applies <defaults> too
+    ref = _opensim_in_fresh_process(path)
+    assert [r["name"] for r in ref] == list(aset.names)
+    for a, r in zip(aset.actuators, ref):
+        for key, val in r.items():
+            got = getattr(a, key)
+            assert (list(got) if isinstance(got, tuple) else got) == val, (a.name, key)
     a, b, p, t = aset.actuators
     assert (a.optimal_force, a.min_control, a.max_control) == (300.0, -5.0, math.inf)
     assert (b.optimal_force, b.min_control, b.max_control) == (7.0, -5.0, 2.0)
-    assert p.direction == (0.0, -1.0, 0.0) and not p.enabled
+    assert p.direction == (0.0, -1.0, 0.0) and not p.enabled and not p.force_is_global
     assert t.bodyB is None and t.axis == (0.0, 0.0, 1.0) and t.torque_is_global
     np.testing.assert_array_equal(aset.enabled, [True, True, False, True])
 

@@ -15,7 +15,7 @@ from bonemech.io.external_loads import (
     read_external_loads,
     write_external_loads,
 )
-from bonemech.io.storage import Storage, read_storage
+from bonemech.io.storage import Storage
 
 
 def _vec(v) -> np.ndarray:

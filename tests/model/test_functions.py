@@ -170,6 +170,9 @@ def test_shapes_and_scalars():
         np.testing.assert_array_equal(f(x2, d).ravel(), f(x2.ravel(), d))
     assert np.ndim(f(1.5)) == 0 and float(f(1.5)) == float(f(np.array([1.5]))[0])
     assert f(np.empty(0)).shape == (0,)
+    for g in (f, PiecewiseLinearFunction([0, 1], [0, 2]), PiecewiseConstantFunction([0, 1], [0, 2]),
+              GCVSpline(3, [0, 1, 2, 3], [0, 1, 0, 1])):
+        assert np.isnan(g(np.nan))  # nan propagates instead of picking a knot
     for g in (Constant(2.0), LinearFunction(2, 1), MultiplierFunction(f, 2.0), Sine(), StepFunction()):
         assert g(x2).shape == (3, 4) and np.ndim(g(0.3, 1)) == 0
 
@@ -190,7 +193,7 @@ def test_natural_cubic_spline_reads_as_simmspline_like_opensim(tag, tmp_path):
     assert_matches(ours, ref, probe_points(x, rng), tag)
 
 
-@pytest.mark.parametrize("degree", [1, 3, 5])
+@pytest.mark.parametrize("degree", [1, 3, 5, 7])
 def test_gcvspline_interpolating_matches_opensim(degree):
     rng = np.random.default_rng(20 + degree)
     for n in (degree + 1, 12):
@@ -200,11 +203,6 @@ def test_gcvspline_interpolating_matches_opensim(degree):
         for a, b in zip(x, y):
             ref.addPoint(float(a), float(b))
         pts = probe_points(x, rng)
-        if degree == 1:
-            # OpenSim's linear GCVSpline takes the slope of the right interval at an
-            # interior knot and of the left one at the last knot; only the value is
-            # defined there without that convention, so compare away from the knots.
-            pts = pts[np.min(np.abs(pts[:, None] - x[None, :]), axis=1) > 1e-9]
         assert_matches(GCVSpline(degree, x, y), ref, pts, f"degree {degree}, n {n}")
 
 
@@ -338,10 +336,7 @@ def test_xml_of_every_type_matches_opensim(tmp_path):
     _fs, refs = opensim_functions(list(xs.values()), tmp_path)
     pts = np.concatenate([np.linspace(-1.5, 5.5, 57), [0, 1, 2.5, 3, 0.99, 1.01]])
     for (label, xml), ref in zip(xs.items(), refs):
-        pts_l = pts
-        if label.startswith("PiecewiseLinear"):
-            pts_l = pts[~np.isin(pts, [1.0, 2.5])]  # slope at interior knots: side of bisection, tested above
-        assert_matches(function_from_xml(parse_xml_string(xml)), ref, pts_l, label)
+        assert_matches(function_from_xml(parse_xml_string(xml)), ref, pts, label)
 
 
 # --------------------------------------------------------------------------- the shared models
@@ -398,10 +393,10 @@ def test_every_function_in_shared_models_matches_opensim(model, shared_data, tmp
         kinds.add(type(inner).__name__)
         label = f"{node.describe()}"
         assert_matches(ours, ref, _probe_for(ours, rng), label)
-        # The 3.x wrapper form of the same element gives the same function.
-        if node.parent is not None and node.parent.tag == "function" and len(node.parent.children) == 1:
-            wrapped = function_from_xml(node.parent)
-            np.testing.assert_array_equal(wrapped(np.linspace(-2, 2, 9)), ours(np.linspace(-2, 2, 9)))
+        # The same element inside a 3.x-style wrapper gives the same function.
+        wrapped = function_from_xml(parse_xml_string(f"<function>{node_to_xml(node)}</function>"))
+        probe = np.linspace(-2.5, 2.5, 11)
+        np.testing.assert_array_equal(wrapped(probe), ours(probe))
     assert {"SimmSpline", "Constant", "LinearFunction"} <= kinds
 
 

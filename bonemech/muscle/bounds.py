@@ -1,0 +1,311 @@
+"""Muscle force bounds for static optimization: F = passive + a * active_capacity.
+
+Shapes: inputs ``l_mtu``, ``v_mtu`` (n_frames, n_muscles) in m and m/s, ``time``
+(n_frames,) in s; every bound (n_frames, n_muscles) in N along the tendon, with
+``force_min = passive`` and ``force_max = passive + active_capacity`` (a in [0, 1]).
+
+Modes (``MODES`` maps the name to its function):
+
+``"constant"``
+    F in [0, F_max]: no force-length-velocity, rigid tendon -- the "static-muscle"
+    model of Wiseman, Charles & Hutchinson (2024, seed 003).
+``"rigid_flv"``
+    OpenSim StaticOptimization with ``use_muscle_physiology``: rigid-tendon fibre
+    length and velocity, capacity ``F_max f_L f_V cos(alpha)`` at a = 1
+    (``Thelen2003Muscle::calcInextensibleTendonActiveFiberForce``; matches OpenSim
+    4.6 to 1e-10 F_max, tests/muscle/test_bounds.py). The passive fibre force is
+    excluded, as OpenSim's static optimization does, unless
+    ``include_passive=True`` adds ``F_max f_PE cos(alpha)``.
+``"equilibrium"``
+    Elastic tendon, fibre and tendon in equilibrium at a = 0 (force_min) and
+    a = 1 (force_max), the "dynamic-muscle" model of seed 003; with ``v_mtu``
+    OpenSim's stiffness-sharing fibre speed is used (``velocity=False`` for
+    isometric). The elastic modes always include the passive force: it is part
+    of the tendon force.
+``"hill_integrated"``
+    Munih & Kralj (1996, seed 004): tendon forces from integrating activation and
+    contraction dynamics through the whole motion with u = 0 (F_Tmin) and u = 1
+    (F_Tmax). Options ``start`` ("steady": each run starts at its own steady
+    activation, 0-floor or 1; "rest": both start at the minimum activation),
+    ``tau_act``, ``tau_deact``, ``activation_form``.
+``"reachable"``
+    Bounds that respect activation dynamics between frames: the forces reachable
+    within one step from the previous frame's state with u = 0 and u = 1. Needs
+    the solved forces of the previous frames, so the QP layer drives
+    :class:`ReachableBounds` (``initial_state``, ``bounds_at``, ``advance``);
+    ``force_bounds(..., mode="reachable", forces=F)`` replays a solved force
+    trajectory F (n_frames, n_muscles) and returns the bounds each frame had.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bonemech.errors import DataError
+from bonemech.muscle.activation import activation_step, check_frames_muscles, time_constants
+from bonemech.muscle.contraction import (
+    _solve_fiber_length,
+    check_lengths,
+    equilibrium_fiber_length,
+    fiber_forces,
+    get_curves,
+    integrate_contraction,
+    rigid_tendon_fiber_kinematics,
+    validate,
+)
+from bonemech.muscle.inverse import (
+    activation_from_force,
+    excitation_from_activation,
+    fiber_length_from_tendon_force,
+)
+
+
+@dataclass
+class ForceBounds:
+    """Bounds of every muscle at every frame, N along the tendon, (n_frames, n_muscles).
+
+    F = passive + a * active_capacity for a in [0, 1];
+    force_min = passive, force_max = passive + active_capacity.
+    ``extras`` holds mode-specific arrays (fibre lengths, ...).
+    """
+
+    mode: str
+    passive: np.ndarray
+    active_capacity: np.ndarray
+    force_min: np.ndarray
+    force_max: np.ndarray
+    extras: dict = field(default_factory=dict)
+
+
+def _from_min_max(mode, fmin, fmax, extras) -> ForceBounds:
+    return ForceBounds(mode, fmin, fmax - fmin, fmin, fmax, extras)
+
+
+# ------------------------------------------------------------------- modes
+def _constant(params, l, v, t, curves, include_passive, **opts):
+    F0 = np.broadcast_to(np.asarray(params.max_isometric_force, float), l.shape).copy()
+    z = np.zeros_like(F0)
+    return ForceBounds("constant", z, F0, z.copy(), F0.copy(), {})
+
+
+def _rigid_flv(params, l, v, t, curves, include_passive, **opts):
+    if v is None:
+        raise DataError("mode 'rigid_flv' needs v_mtu (n_frames, n_muscles) in m/s")
+    lm, _, vf = rigid_tendon_fiber_kinematics(params, l, v)
+    ff = fiber_forces(params, curves, lm, 1.0, vf)
+    passive = ff.passive_along_tendon if include_passive else np.zeros_like(lm)
+    lo = np.asarray(params.optimal_fiber_length, float)
+    extras = dict(
+        fiber_length=lm, norm_fiber_length=lm / lo, cos_pennation=ff.cos_pennation,
+        fiber_velocity=vf, passive_force=ff.passive_along_tendon,
+    )
+    return ForceBounds("rigid_flv", passive, ff.capacity_along_tendon, passive,
+                       passive + ff.capacity_along_tendon, extras)
+
+
+def _equilibrium(params, l, v, t, curves, include_passive, velocity=True, **opts):
+    vv = v if velocity else None
+    lm0 = equilibrium_fiber_length(params, curves, l, 0.0, vv)
+    lm1 = equilibrium_fiber_length(params, curves, l, 1.0, vv)
+    f0 = fiber_forces(params, curves, lm0, 0.0, None, l).tendon_force
+    f1 = fiber_forces(params, curves, lm1, 1.0, None, l).tendon_force
+    return _from_min_max("equilibrium", f0, f1, dict(fiber_length_min=lm0, fiber_length_max=lm1))
+
+
+def _hill_integrated(params, l, v, t, curves, include_passive, start="steady", tau_act=None,
+                     tau_deact=None, activation_form="thelen", **opts):
+    if t is None:
+        raise DataError("mode 'hill_integrated' needs time (n_frames,) in s")
+    if start not in ("steady", "rest"):
+        raise DataError(f"start must be 'steady' or 'rest'; found {start!r}")
+    n = params.n_muscles
+    a_min = np.asarray(params.minimum_activation, float)
+    # both excitations in one integration: stack them as 2 n columns
+    p2 = params.subset(np.r_[np.arange(n), np.arange(n)])
+    c2 = _stack_curves(curves, p2)
+    u = np.r_[np.zeros(n), np.ones(n)]
+    a0 = np.r_[a_min, a_min if start == "rest" else np.ones(n)]
+    res = integrate_contraction(p2, np.hstack([l, l]), t, u, curves=c2, a0=a0, tau_act=_dup(tau_act, n),
+                                tau_deact=_dup(tau_deact, n), activation_form=activation_form)
+    ft = res.tendon_force
+    return _from_min_max("hill_integrated", ft[:, :n], ft[:, n:], dict(
+        fiber_length_min=res.fiber_length[:, :n], fiber_length_max=res.fiber_length[:, n:],
+        activation_min=res.activation[:, :n], activation_max=res.activation[:, n:]))
+
+
+def _dup(x, n):
+    if x is None or np.ndim(x) == 0:
+        return x
+    x = np.asarray(x, float)
+    if x.shape != (n,):
+        raise DataError(f"time constant overrides must be scalars or shape ({n},); found shape {x.shape}")
+    return np.r_[x, x]
+
+
+def _stack_curves(curves, p2):
+    from bonemech.muscle.curves import curves_for
+
+    fam = tuple(curves.family) * 2 if hasattr(curves, "family") else None
+    return curves_for(p2, fam)
+
+
+def _reachable(params, l, v, t, curves, include_passive, forces=None, **opts):
+    if forces is None:
+        raise DataError(
+            "mode 'reachable' needs the solved forces of the previous frames: pass forces= "
+            "(n_frames, n_muscles) in N to replay a solution, or drive ReachableBounds frame by "
+            "frame (bounds_at, then advance with the chosen force)"
+        )
+    F = np.asarray(forces, float)
+    check_frames_muscles("forces", F, l.shape[0], params.n_muscles)
+    rb = ReachableBounds(params, l, v, t, curves, **opts)
+    st = rb.initial_state()
+    out = np.empty((4,) + l.shape)
+    for k in range(l.shape[0]):  # sequential: frame k starts from the state after frame k-1
+        out[:, k] = rb.bounds_at(k, st)
+        st = rb.advance(k, st, F[k])
+    return ForceBounds("reachable", out[0], out[1], out[2], out[3], {})
+
+
+MODES = {
+    "constant": _constant,
+    "rigid_flv": _rigid_flv,
+    "equilibrium": _equilibrium,
+    "hill_integrated": _hill_integrated,
+    "reachable": _reachable,
+}
+
+
+def force_bounds(params, l_mtu, v_mtu=None, time=None, mode: str = "rigid_flv", *, curves=None,
+                 include_passive: bool = False, **options) -> ForceBounds:
+    """Force bounds of every muscle at every frame (see the module docstring for modes).
+
+    Parameters
+    ----------
+    params : MuscleParameters
+    l_mtu : (n_frames, n_muscles), m
+    v_mtu : (n_frames, n_muscles), m/s (lengthening positive)
+    time : (n_frames,), s (needed by "hill_integrated" and "reachable")
+    mode : one of ``MODES``
+    curves : CurveSet, optional (default: the family of each muscle's class)
+    include_passive : bool
+        "rigid_flv" only: add the passive fibre force as ``passive``.
+    **options : mode options (see the module docstring)
+
+    Raises
+    ------
+    ModelError for nonsense parameters (naming the muscle); DataError for
+    mismatched shapes (naming the argument and the shapes) or a missing input.
+    """
+    if mode not in MODES:
+        raise DataError(f"unknown bounds mode {mode!r}; expected one of {', '.join(MODES)}")
+    validate(params)
+    l, v, t = check_lengths(params, l_mtu, v_mtu, time)
+    if mode != "constant":
+        curves = get_curves(params, curves)
+    return MODES[mode](params, l, v, t, curves, include_passive, **options)
+
+
+# --------------------------------------------------------------- reachable
+@dataclass
+class MuscleState:
+    """Activation and fibre length (m) of every muscle, (n_muscles,) each."""
+
+    activation: np.ndarray
+    fiber_length: np.ndarray
+
+
+class ReachableBounds:
+    """Frame-by-frame bounds that respect activation and contraction dynamics.
+
+    From the state at frame k-1 (activation, fibre length), holding u = 0 or
+    u = 1 over [t_{k-1}, t_k] gives the least and the largest tendon force at
+    frame k; the step is the one :func:`integrate_contraction` takes (exact
+    activation, backward-Euler fibre). Frame 0 starts from ``initial_state()``
+    placed at frame 0's length, with step t_1 - t_0. ``bounds_at`` returns
+    (passive, capacity, force_min, force_max) with passive = force_min and
+    capacity = force_max - force_min, so F = passive + s * capacity, s in [0, 1]
+    (s is the fraction of the reachable range, not the activation).
+
+    Parameters
+    ----------
+    params, l_mtu (n_frames, n_muscles), v_mtu (unused, may be None), time (n_frames,), curves
+    tau_act, tau_deact, activation_form : see :mod:`bonemech.muscle.activation`
+    """
+
+    def __init__(self, params, l_mtu, v_mtu, time, curves=None, *, tau_act=None, tau_deact=None,
+                 activation_form: str = "thelen"):
+        validate(params)
+        self.params = params
+        self.curves = get_curves(params, curves)
+        self.l_mtu, _, self.time = check_lengths(params, l_mtu, v_mtu, time)
+        if self.time is None or self.time.size < 2:
+            raise DataError("ReachableBounds needs time (n_frames,) with at least 2 frames")
+        self.tau_act, self.tau_deact = time_constants(params, tau_act, tau_deact)
+        self.form = activation_form
+        self.a_min = np.asarray(params.minimum_activation, float)
+
+    def _dt(self, k):
+        return self.time[1] - self.time[0] if k == 0 else self.time[k] - self.time[k - 1]
+
+    def initial_state(self, activation=None) -> MuscleState:
+        """Isometric equilibrium at frame 0 with ``activation`` (default minimum)."""
+        a = self.a_min.copy() if activation is None else np.broadcast_to(
+            np.asarray(activation, float), (self.params.n_muscles,)).copy()
+        lm = _solve_fiber_length(self.params, self.curves, self.l_mtu[0], a)
+        return MuscleState(a, lm)
+
+    def _step(self, k, state, u):
+        a1 = activation_step(state.activation, u, self._dt(k), self.tau_act, self.tau_deact, self.form,
+                             self.a_min)
+        lm1 = _solve_fiber_length(self.params, self.curves, self.l_mtu[k], a1, lm_prev=state.fiber_length,
+                                  dt=self._dt(k), guess=state.fiber_length)
+        ft = fiber_forces(self.params, self.curves, lm1, a1, None, self.l_mtu[k]).tendon_force
+        return a1, lm1, ft
+
+    def bounds_at(self, k: int, state: MuscleState):
+        """(passive, capacity, force_min, force_max) at frame k, each (n_muscles,) in N."""
+        n = self.params.n_muscles
+        u = np.r_[np.zeros(n), np.ones(n)]
+        st2 = MuscleState(np.r_[state.activation, state.activation], np.r_[state.fiber_length, state.fiber_length])
+        _, _, ft = self._step2(k, st2, u)
+        fmin, fmax = ft[:n], ft[n:]
+        return fmin, fmax - fmin, fmin, fmax
+
+    def _step2(self, k, st2, u):
+        # the same step for the doubled muscle set (u = 0 and u = 1 side by side)
+        if not hasattr(self, "_p2"):
+            n = self.params.n_muscles
+            self._p2 = self.params.subset(np.r_[np.arange(n), np.arange(n)])
+            self._c2 = _stack_curves(self.curves, self._p2)
+            self._ta2, self._td2 = np.r_[self.tau_act, self.tau_act], np.r_[self.tau_deact, self.tau_deact]
+        p2, c2 = self._p2, self._c2
+        a1 = activation_step(st2.activation, u, self._dt(k), self._ta2, self._td2, self.form,
+                             np.r_[self.a_min, self.a_min])
+        l2 = np.r_[self.l_mtu[k], self.l_mtu[k]]
+        lm1 = _solve_fiber_length(p2, c2, l2, a1, lm_prev=st2.fiber_length, dt=self._dt(k),
+                                  guess=st2.fiber_length)
+        return a1, lm1, fiber_forces(p2, c2, lm1, a1, None, l2).tendon_force
+
+    def advance(self, k: int, state: MuscleState, force) -> MuscleState:
+        """State at frame k after applying tendon force ``force`` (n_muscles,) N at frame k.
+
+        The excitation over the step is recovered by inverse dynamics (fibre
+        length from the tendon force, activation from the fibre force,
+        excitation from the activation change), clipped to [0, 1], and the step
+        is then integrated forward with it, so the returned state is always a
+        state the dynamics can reach (a force outside the bounds is projected
+        onto the nearest bound).
+        """
+        F = np.asarray(force, float)
+        check_frames_muscles("force", F[None, :] if F.ndim == 1 else F, 1, self.params.n_muscles)
+        dt = self._dt(k)
+        lm = fiber_length_from_tendon_force(self.params, self.curves, self.l_mtu[k], F)
+        v = (lm - state.fiber_length) / dt
+        a, _ = activation_from_force(self.params, self.curves, lm, v, F)
+        u, _ = excitation_from_activation(state.activation, a, dt, self.tau_act, self.tau_deact, self.form,
+                                          self.a_min)
+        a1, lm1, _ = self._step(k, state, u)
+        return MuscleState(a1, lm1)

@@ -1,0 +1,176 @@
+"""Solvers agree, satisfy equilibrium and bounds, and report infeasible frames (bonemech.qp)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from bonemech.errors import DataError, SolverError
+from bonemech.qp import solve_static_optimization
+from bonemech.qp.costs import BendingCost, parse_cost
+from bonemech.qp.solvers import available_solvers
+from bonemech.qp.testing import random_problem
+
+QP_SOLVERS = [s for s in ("daqp", "clarabel", "osqp", "highs", "proxsuite", "quadprog") if s in available_solvers()]
+
+
+def _check_solution(prob, res):
+    """Bounds exactly; equilibrium to 1e-6 relative (recomputed from the arrays, not the result)."""
+    assert (res.status == "optimal").all(), res.status_reason
+    a, e = res.activations, res.reserve_controls
+    assert (a >= prob.min_activation).all() and (a <= prob.max_activation).all()
+    assert (e >= prob.min_control).all() and (e <= prob.max_control).all()
+    Fm = prob.passive + a * prob.capacity
+    gen = (np.einsum("kjc,kj->kc", prob.moment_arms, Fm)
+           + np.einsum("krc,kr->kc", prob.actuator_map, e * prob.optimal_force) + prob.tau_passive)
+    scale = np.maximum(1.0, np.abs(prob.tau).max(axis=1, keepdims=True))
+    assert np.abs(gen - prob.tau).max() <= 1e-6 * scale.max()
+    assert np.allclose(res.forces, Fm)
+
+
+problems = st.builds(lambda seed, M, C, passive: random_problem(4, M, C, seed=seed, passive_scale=passive,
+                                                                smooth=False),
+                     st.integers(0, 10_000), st.integers(6, 24), st.integers(2, 6), st.floats(0, 50))
+
+
+@settings(max_examples=15, deadline=None)
+@given(problems)
+def test_quadratic_solvers_agree(prob):
+    ref = solve_static_optimization(prob, "activation:p=2 reserves", "clarabel", progress=False)
+    _check_solution(prob, ref)
+    for solver in ["auto", "newton", *QP_SOLVERS, "cvxpy"]:
+        res = solve_static_optimization(prob, "activation:p=2 reserves", solver, progress=False)
+        _check_solution(prob, res)
+        np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6, atol=1e-12, err_msg=solver)
+        np.testing.assert_allclose(res.activations, ref.activations, atol=1e-4, err_msg=solver)
+
+
+@settings(max_examples=8, deadline=None)
+@given(problems, st.sampled_from([3.0, 5.0]))
+def test_newton_matches_cvxpy_for_higher_powers(prob, p):
+    cost = f"activation:p={p} reserves:p={p}"
+    ref = solve_static_optimization(prob, cost, "cvxpy", progress=False)
+    res = solve_static_optimization(prob, cost, "newton", progress=False)
+    _check_solution(prob, res)
+    _check_solution(prob, ref)
+    # Clarabel stops at an absolute duality gap of 1e-12 (set in solvers._CVXPY_OPTIONS), which
+    # is the attainable agreement on tiny costs; the KKT-exact Newton answer may only be better
+    assert (res.cost <= ref.cost + 1e-12).all()
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(res.activations, ref.activations, atol=1e-4)
+
+
+def test_p10_auto_is_exact():
+    prob = random_problem(6, 20, 4, seed=3)
+    ref = solve_static_optimization(prob, "activation:p=10 reserves", "cvxpy", progress=False)
+    res = solve_static_optimization(prob, "activation:p=10 reserves", "auto", progress=False)
+    _check_solution(prob, res)
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6)
+    # at p = 10 an activation of 0.05 adds 1e-13 to a cost of ~1e-5, below any interior-point
+    # tolerance: only the loaded muscles are determined by the cost, and the KKT-exact Newton
+    # answer must not cost more than the interior-point one
+    assert (res.cost <= ref.cost * (1 + 1e-9)).all()
+    loaded = ref.activations > 0.2
+    np.testing.assert_allclose(res.activations[loaded], ref.activations[loaded], atol=1e-4)
+
+
+@settings(max_examples=8, deadline=None)
+@given(problems)
+def test_vectorised_newton_equals_frame_loop(prob):
+    for cost in ("activation:p=2 reserves", "activation:p=3 reserves:p=3"):
+        v = solve_static_optimization(prob, cost, "newton", progress=False, vectorized=True)
+        s = solve_static_optimization(prob, cost, "newton", progress=False, vectorized=False)
+        np.testing.assert_allclose(v.activations, s.activations, atol=1e-8)
+        np.testing.assert_allclose(v.cost, s.cost, rtol=1e-9)
+
+
+@settings(max_examples=6, deadline=None)
+@given(problems)
+def test_minmax_lp_and_qp_agree(prob):
+    lp = solve_static_optimization(prob, "minmax reserves:p=1", "auto", progress=False)
+    cv = solve_static_optimization(prob, "minmax reserves:p=1", "cvxpy", progress=False)
+    _check_solution(prob, lp)
+    np.testing.assert_allclose(lp.cost, cv.cost, rtol=1e-6)
+    for solver in ["auto", *QP_SOLVERS[:2], "cvxpy"]:
+        r = solve_static_optimization(prob, "minmax:quadratic=0.01 reserves", solver, progress=False)
+        _check_solution(prob, r)
+        ref = solve_static_optimization(prob, "minmax:quadratic=0.01 reserves", "clarabel", progress=False)
+        np.testing.assert_allclose(r.cost, ref.cost, rtol=1e-6)
+
+
+def _independent_phase_one(B, c, lo, hi):
+    # the same LP in another form: s = c - B x split with inequalities |c - B x| <= u
+    C, N = B.shape
+    cost = np.concatenate([np.zeros(N), np.ones(C)])
+    A_ub = np.block([[B, -np.eye(C)], [-B, -np.eye(C)]])
+    b_ub = np.concatenate([c, -c])
+    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=list(zip(lo, hi)) + [(0, None)] * C, method="highs")
+    return res.fun
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 10_000), st.floats(3.0, 20.0), st.sampled_from(["auto", "newton", "daqp", "clarabel"]))
+def test_infeasible_frames_are_reported(seed, factor, solver):
+    prob = random_problem(3, 10, 3, seed=seed, reserve_bound=0.1, infeasible_factor=factor, smooth=False)
+    B, c = prob.equality()
+    res = solve_static_optimization(prob, "activation:p=2 reserves", solver, progress=False)
+    for k in range(prob.n_frames):
+        need = _independent_phase_one(B[k], c[k], prob.lower, prob.upper)
+        if need > 1e-3:
+            assert res.status[k] == "infeasible"
+            assert np.isnan(res.activations[k]).all() and np.isnan(res.forces[k]).all()
+            assert np.abs(res.phase_one[k]).sum() == pytest.approx(need, rel=1e-6)
+            assert "extra generalized force needed" in res.status_reason[k]
+        elif res.status[k] == "optimal":
+            assert np.isfinite(res.activations[k]).all()
+
+
+def test_infeasible_frame_detail():
+    prob = random_problem(2, 8, 2, seed=1, reserve_bound=0.0, infeasible_factor=50.0)
+    res = solve_static_optimization(prob, progress=False)
+    assert (res.status == "infeasible").all()
+    assert "muscles at max activation" in res.status_reason[0]
+    assert np.isnan(res.cost).all()
+
+
+def test_bending_cost_matches_cvxpy():
+    import cvxpy as cp
+
+    prob = random_problem(3, 10, 3, seed=5)
+    rng = np.random.default_rng(0)
+    A = rng.normal(0, 0.02, (3, 4, 10))
+    b = rng.normal(0, 5, (3, 4))
+    W = np.array([1.0, 2.0, 0.5, 1.0])
+    cost = parse_cost("activation:p=2 reserves") + BendingCost(A, b, W, weight=0.3)
+    res = solve_static_optimization(prob, cost, "auto", progress=False)
+    _check_solution(prob, res)
+    B, c = prob.equality()
+    for k in range(3):
+        a = cp.Variable(10)
+        e = cp.Variable(3)
+        Fm = prob.passive[k] + cp.multiply(a, prob.capacity[k])
+        obj = cp.sum_squares(a) + cp.sum_squares(e) + 0.3 * cp.sum_squares(cp.multiply(W, A[k] @ Fm + b[k]))
+        gen = prob.moment_arms[k].T @ Fm + prob.actuator_map[k].T @ cp.multiply(prob.optimal_force, e)
+        pr = cp.Problem(cp.Minimize(obj), [gen == prob.tau[k], a >= 0, a <= 1])
+        pr.solve(solver="CLARABEL")
+        assert res.cost[k] == pytest.approx(pr.value, rel=1e-6)
+        np.testing.assert_allclose(res.activations[k], a.value, atol=1e-4)
+
+
+def test_bad_solver_names():
+    prob = random_problem(2, 6, 2)
+    with pytest.raises(SolverError, match=r"'nosuch' is not available.*available: \['auto'"):
+        solve_static_optimization(prob, solver="nosuch", progress=False)
+    with pytest.raises(SolverError, match=r"pip install qpsolvers\[gurobi\]"):
+        solve_static_optimization(prob, solver="gurobi", progress=False)
+    with pytest.raises(SolverError, match="needs a separable"):
+        solve_static_optimization(prob, "minmax reserves", solver="newton", progress=False)
+    with pytest.raises(SolverError, match="non-quadratic terms"):
+        solve_static_optimization(prob, "activation:p=3 reserves", solver="daqp", progress=False)
+    with pytest.raises(SolverError, match="needs a linear cost"):
+        solve_static_optimization(prob, "activation:p=2 reserves", solver="linprog", progress=False)
+    with pytest.raises(DataError, match="expected a StaticOptimizationProblem"):
+        solve_static_optimization(np.zeros(3), progress=False)
