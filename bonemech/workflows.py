@@ -189,3 +189,126 @@ def walk_analysis(
         files=files,
         seconds={"load": t1 - t0, "geometry": t2 - t1, "inverse_dynamics": t3 - t2},
     )
+
+
+@dataclass(frozen=True)
+class StaticOptimizationRun:
+    """A static-optimization run and what went into it."""
+
+    result: object  # bonemech.qp.results.StaticOptimizationResult
+    problem: object  # bonemech.qp.problem.StaticOptimizationProblem
+    bounds: object  # bonemech.muscle.bounds.ForceBounds
+    coordinates: tuple[str, ...]
+    files: tuple[Path, ...] = ()
+
+
+def static_optimization(
+    model: str | Path | Model,
+    coordinates,
+    *,
+    external_loads: str | Path | None = None,
+    actuators: str | Path | Sequence[str | Path] | None = None,
+    cost: str | None = None,
+    activation_exponent: float = 2.0,
+    bounds: str = "rigid_flv",
+    include_passive: bool = False,
+    solver: str = "auto",
+    lowpass: float | None = None,
+    time_range: tuple[float, float] | None = None,
+    out: str | Path | None = None,
+    name: str | None = None,
+    progress: bool = True,
+) -> StaticOptimizationRun:
+    """Static optimization of a trial, as OpenSim's StaticOptimization poses it.
+
+    The unknowns are muscle activations (F = passive + a * capacity from the
+    muscle layer's ``bounds`` mode) and the controls of the actuators in
+    ``actuators`` (ForceSet files); equilibrium holds at every unlocked,
+    independent coordinate against the inverse-dynamics generalized forces of
+    the (optionally low-passed) kinematics with the external loads. The default
+    cost, sum a^p + sum e^p with p = ``activation_exponent``, is OpenSim's.
+    Muscle activations are bounded below by each muscle's minimum activation.
+    """
+    from bonemech.geometry.paths import muscle_geometry
+    from bonemech.io.actuators import ActuatorSet, read_actuators
+    from bonemech.io.external_loads import read_external_loads
+    from bonemech.io.motion import read_motion
+    from bonemech.mechanics.actuators import actuator_map, enabled_arrays
+    from bonemech.mechanics.inverse_dynamics import inverse_dynamics
+    from bonemech.muscle.bounds import force_bounds
+    from bonemech.qp import StaticOptimizationProblem, solve_static_optimization
+
+    m = load_model(model)
+    # the AnalyzeTool makes accelerations by splining the splined speeds again
+    mo = read_motion(m, coordinates, lowpass=lowpass, time_range=time_range, method="analyze")
+    el = read_external_loads(external_loads) if external_loads is not None else None
+    geo = muscle_geometry(m, mo.q, mo.qdot)
+    tau = inverse_dynamics(m, mo.q, mo.qdot, mo.qddot, time=mo.time, external_loads=el)
+    fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds, include_passive=include_passive)
+    cols = list(m.unlocked_coordinates)
+    if actuators is None:
+        files: list = []
+    elif isinstance(actuators, (str, Path)):
+        files = [actuators]
+    else:
+        files = list(actuators)
+    acts = [a for f in files for a in read_actuators(f).actuators]
+    aset = ActuatorSet(tuple(acts), name="actuators", path=", ".join(str(f) for f in files) or None)
+    names, fopt, cmin, cmax = enabled_arrays(aset)
+    S = actuator_map(m, aset, geo.kinematics)[:, :, cols] if names else None
+    mp = m.muscle_parameters
+    problem = StaticOptimizationProblem(
+        time=mo.time,
+        moment_arms=geo.moment_arms[:, :, cols],
+        passive=fb.passive,
+        capacity=fb.active_capacity,
+        tau=tau[:, cols],
+        actuator_map=S,
+        optimal_force=fopt if names else None,
+        min_control=cmin if names else None,
+        max_control=cmax if names else None,
+        min_activation=np.asarray(mp.minimum_activation, dtype=float),
+        max_activation=np.ones(m.n_muscles),
+        max_isometric_force=np.asarray(mp.max_isometric_force, dtype=float),
+        muscle_names=m.muscle_names,
+        coordinate_names=tuple(m.coordinate_names[i] for i in cols),
+        actuator_names=names,
+    )
+    p = activation_exponent
+    spec = cost or (f"activation:p={p:g} reserves:p={p:g}" if names else f"activation:p={p:g}")
+    volume = mp.max_isometric_force * mp.optimal_fiber_length
+    res = solve_static_optimization(problem, spec, solver, progress=progress, arrays={"volume": volume})
+    written: tuple[Path, ...] = ()
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        written = tuple(Path(f) for f in (res.write_sto(out, name or m.name) or ()))
+    return StaticOptimizationRun(result=res, problem=problem, bounds=fb, coordinates=problem.coordinate_names, files=written)
+
+
+def static_optimization_from_setup(setup: str | Path, *, out: str | Path | None = None, solver: str = "auto",
+                                   progress: bool = True) -> StaticOptimizationRun:
+    """Run the static optimization that an OpenSim AnalyzeTool setup file describes
+    (model, force set files, coordinates, external loads, time range, activation
+    exponent, use_muscle_physiology, low-pass), writing into ``out`` (default:
+    the setup's results directory)."""
+    from bonemech.io.setup import read_static_optimization_setup
+
+    s = read_static_optimization_setup(setup)
+    model = load_model(s.model_file)
+    lowpass = s.lowpass_cutoff_frequency_for_coordinates
+    lowpass = lowpass if lowpass is not None and lowpass > 0 else None
+    return static_optimization(
+        model,
+        s.coordinates_file,
+        external_loads=s.external_loads_file,
+        actuators=list(s.force_set_files),
+        activation_exponent=s.activation_exponent,
+        bounds="rigid_flv" if s.use_muscle_physiology else "constant",
+        solver=solver,
+        lowpass=lowpass,
+        time_range=(s.initial_time, s.final_time) if s.initial_time is not None and s.final_time is not None else None,
+        out=out if out is not None else s.results_directory,
+        name=s.name or None,
+        progress=progress,
+    )

@@ -138,7 +138,8 @@ def lowpass_iir(y: np.ndarray, dt: float, cutoff: float) -> np.ndarray:
     return one_pass(f1[::-1])[::-1].copy()
 
 
-def differentiate(time: np.ndarray, q: np.ndarray, *, lowpass: float | None = None, source: str = "coordinates"):
+def differentiate(time: np.ndarray, q: np.ndarray, *, lowpass: float | None = None, source: str = "coordinates",
+                  method: str = "inverse_dynamics"):
     """q, qdot, qddot (F, C) at ``time`` from samples, as OpenSim's tools do.
 
     Parameters
@@ -147,7 +148,15 @@ def differentiate(time: np.ndarray, q: np.ndarray, *, lowpass: float | None = No
     q : ndarray (F, C)
     lowpass : float, optional
         Cut-off frequency in Hz; None (or a negative value) for no filtering.
+    method : {"inverse_dynamics", "analyze"}
+        ``"inverse_dynamics"``: qdot and qddot are the first and second
+        derivatives of one quintic spline through q (InverseDynamicsTool).
+        ``"analyze"``: qdot from the spline of q sampled at the frames, then
+        qddot from a second quintic spline through those speeds, as the
+        AnalyzeTool's states and StaticOptimization's accelerations are made.
     """
+    if method not in ("inverse_dynamics", "analyze"):
+        raise DataError(f"differentiate: method must be 'inverse_dynamics' or 'analyze', found {method!r}")
     time = np.asarray(time, dtype=float)
     if time.size < 6:
         raise DataError(f"{source}: at least 6 frames are needed to take derivatives, found {time.size}")
@@ -169,7 +178,11 @@ def differentiate(time: np.ndarray, q: np.ndarray, *, lowpass: float | None = No
     z = np.zeros(y.shape[1:])
     bc = ([(3, z), (4, z)], [(3, z), (4, z)])
     spl = make_interp_spline(t, y, k=5, bc_type=bc, axis=0)
-    return spl(time), spl(time, 1), spl(time, 2)
+    if method == "inverse_dynamics":
+        return spl(time), spl(time, 1), spl(time, 2)
+    u = spl(t, 1)
+    spl_u = make_interp_spline(t, u, k=5, bc_type=bc, axis=0)
+    return spl(time), spl(time, 1), spl_u(time, 1)
 
 
 def read_motion(
@@ -178,6 +191,7 @@ def read_motion(
     *,
     lowpass: float | None = None,
     time_range: tuple[float, float] | None = None,
+    method: str = "inverse_dynamics",
 ) -> Motion:
     """Read a coordinates file (.mot/.sto) into a :class:`Motion` for ``model``.
 
@@ -193,11 +207,13 @@ def read_motion(
         ``lowpass_cutoff_frequency_for_coordinates``.
     time_range : (float, float), optional
         Keep frames with ``t0 <= t <= t1`` (after differentiation on the whole file).
+    method : str
+        How derivatives are taken (see :func:`differentiate`).
     """
     st = coordinates if isinstance(coordinates, Storage) else read_storage(coordinates)
     src = st.path or st.name or "coordinates"
     time, q = coordinates_from_storage(model, st)
-    qv, qd, qdd = differentiate(time, q, lowpass=lowpass, source=src)
+    qv, qd, qdd = differentiate(time, q, lowpass=lowpass, source=src, method=method)
     from bonemech.geometry.kinematics import complete_coordinates
 
     qv, qd, qdd = complete_coordinates(model, qv, qd, qdd)

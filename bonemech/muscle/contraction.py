@@ -332,8 +332,8 @@ def integrate_contraction(
     Euler with the activation at the end of the step (first order in dt). The
     error is largest when activation jumps: for u stepping 0 -> 1 with
     tau_act = 10 ms, 100 Hz frames give up to ~11% of F_max during the rise
-    (vs. Radau), 1% within 0.1 s after it; ``substeps=10`` brings the peak
-    below 2% (tests/muscle/test_contraction.py).
+    (vs. Radau), falling below 0.5% once the activation settles; ``substeps=10`` brings the peak
+    to 2.4% (tests/muscle/test_contraction.py).
     """
     validate(params)
     curves = get_curves(params, curves)

@@ -12,7 +12,10 @@ Millard et al. 2013, J Biomech Eng 135(2), eq. 8)::
 OpenSim keeps the angle below a maximum pennation angle (property
 ``maximum_pennation_angle``, default ``acos(0.1)`` = 84.26 degrees, in both
 Thelen2003Muscle and Millard2012EquilibriumMuscle) and so the fibre above a
-minimum length:
+minimum length. The geometric functions here use the pennation model's own
+minimum (:func:`pennation_minimum_fiber_length`), as OpenSim's pennation model
+does; :func:`minimum_fiber_length` gives the muscle class's clamp
+(apply it with :func:`clamp_fiber_length`):
 
 * pennation-model minimum: ``h / sin(maximum_pennation_angle)`` (0 for a
   muscle without pennation);
