@@ -63,6 +63,46 @@ def cmd_id(args) -> int:
     return 0
 
 
+def cmd_muscles(args) -> int:
+    from bonemech.workflows import muscle_report
+
+    rep = muscle_report(args.model, args.coordinates, bounds=args.bounds, include_passive=args.include_passive,
+                        lowpass=args.lowpass, out=args.out)
+    _console().print(f"{len(rep.muscles)} muscles, {rep.time.size} frames, bounds '{args.bounds}' -> "
+                     + ", ".join(p.name for p in rep.files))
+    return 0
+
+
+def cmd_so(args) -> int:
+    from bonemech.workflows import static_optimization, static_optimization_from_setup
+
+    con = _console()
+    if args.setup:
+        if args.model or args.coordinates:
+            raise BonemechError("so: give either --setup FILE.xml or MODEL COORDINATES, not both")
+        run = static_optimization_from_setup(args.setup, out=args.out, solver=args.solver, progress=True)
+    else:
+        if not (args.model and args.coordinates):
+            raise BonemechError("so: give MODEL and COORDINATES (or --setup FILE.xml)")
+        run = static_optimization(
+            args.model, args.coordinates, external_loads=args.external_loads, actuators=args.actuators,
+            cost=" ".join(args.cost) if args.cost else None, activation_exponent=args.activation_exponent,
+            bounds=args.bounds, solver=args.solver, lowpass=args.lowpass, out=args.out or "so_results",
+        )
+    res = run.result
+    n = res.time.size
+    ok = int((res.status == "optimal").sum())
+    con.print(f"static optimization: {ok}/{n} frames optimal")
+    bad = [(float(t), s, r) for t, s, r in zip(res.time, res.status, res.status_reason) if s != "optimal"]
+    for t, s, r in bad[:10]:
+        con.print(f"  t={t:.4f} s: {s}: {r}", highlight=False)
+    if len(bad) > 10:
+        con.print(f"  ... and {len(bad) - 10} more non-optimal frames")
+    for f in run.files:
+        con.print(f"wrote {f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="bonemech",
@@ -93,18 +133,31 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--out", default="inverse_dynamics.sto", metavar="FILE")
     i.set_defaults(func=cmd_id)
 
-    _register_optional(sub)
+    from bonemech.muscle.bounds import MODES
+
+    mu = sub.add_parser("muscles", help="muscle force bounds and fibre diagnostics over a trial")
+    mu.add_argument("model")
+    mu.add_argument("coordinates")
+    mu.add_argument("--bounds", default="rigid_flv", choices=sorted(MODES), help="force bound mode")
+    mu.add_argument("--include-passive", action="store_true", help="rigid_flv: add the passive fibre force")
+    mu.add_argument("--lowpass", type=float, default=None, metavar="HZ")
+    mu.add_argument("--out", default="muscles_results")
+    mu.set_defaults(func=cmd_muscles)
+
+    so = sub.add_parser("so", help="static optimization (like OpenSim's StaticOptimization)")
+    so.add_argument("model", nargs="?", default=None)
+    so.add_argument("coordinates", nargs="?", default=None)
+    so.add_argument("--setup", default=None, metavar="FILE.xml", help="an OpenSim AnalyzeTool setup with a StaticOptimization")
+    so.add_argument("--external-loads", default=None, metavar="XML")
+    so.add_argument("--actuators", nargs="+", default=None, metavar="XML", help="ForceSet files of reserve/residual actuators")
+    so.add_argument("--cost", nargs="+", default=None, help="cost terms, e.g. activation:p=2 reserves (default: OpenSim's)")
+    so.add_argument("--activation-exponent", type=float, default=2.0)
+    so.add_argument("--bounds", default="rigid_flv", choices=sorted(MODES))
+    so.add_argument("--solver", default="auto", help="auto, newton, cvxpy, linprog or a qpsolvers name")
+    so.add_argument("--lowpass", type=float, default=None, metavar="HZ")
+    so.add_argument("--out", default=None, metavar="DIR")
+    so.set_defaults(func=cmd_so)
     return p
-
-
-def _register_optional(sub) -> None:
-    """Subcommands of later layers register themselves here when present."""
-    for modname in ("bonemech.cli_muscles", "bonemech.cli_so"):
-        try:
-            mod = __import__(modname, fromlist=["register"])
-        except ImportError:
-            continue
-        mod.register(sub)
 
 
 def main(argv: list[str] | None = None) -> int:

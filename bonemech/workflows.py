@@ -312,3 +312,58 @@ def static_optimization_from_setup(setup: str | Path, *, out: str | Path | None 
         name=s.name or None,
         progress=progress,
     )
+
+
+@dataclass(frozen=True)
+class MuscleReport:
+    """Force bounds and fibre diagnostics of every muscle over a trial."""
+
+    time: np.ndarray
+    muscles: tuple[str, ...]
+    coordinates: tuple[str, ...]
+    bounds: object  # ForceBounds
+    diagnostics: object  # FiberDiagnostics
+    files: tuple[Path, ...] = ()
+
+
+def muscle_report(
+    model: str | Path | Model,
+    coordinates,
+    *,
+    bounds: str = "rigid_flv",
+    include_passive: bool = False,
+    lowpass: float | None = None,
+    out: str | Path | None = None,
+) -> MuscleReport:
+    """Force bounds (a named mode of :mod:`bonemech.muscle.bounds`) and fibre
+    diagnostics over a trial; with ``out``, writes ``active_capacity.sto`` (force
+    along the tendon at a = 1), ``passive_force.sto``, ``normalized_fiber_length.sto``,
+    ``force_min.sto``, ``force_max.sto`` and ``passive_moments.sto``."""
+    from bonemech.geometry.paths import muscle_geometry
+    from bonemech.io.motion import read_motion
+    from bonemech.io.storage import write_storage
+    from bonemech.muscle.bounds import force_bounds
+    from bonemech.muscle.diagnostics import fiber_diagnostics
+
+    m = load_model(model)
+    mo = read_motion(m, coordinates, lowpass=lowpass)
+    geo = muscle_geometry(m, mo.q, mo.qdot)
+    fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds, include_passive=include_passive)
+    fl = fb.extras.get("fiber_length") if isinstance(fb.extras, dict) else None
+    diag = fiber_diagnostics(m.muscle_parameters, geo.length, fiber_length=fl, R=geo.moment_arms)
+    files: list[Path] = []
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        names = m.muscle_names
+        for fname, arr in (
+            ("active_capacity.sto", fb.active_capacity),
+            ("passive_force.sto", diag.passive_force),
+            ("normalized_fiber_length.sto", diag.norm_fiber_length),
+            ("force_min.sto", fb.force_min),
+            ("force_max.sto", fb.force_max),
+        ):
+            files.append(Path(write_storage(out / fname, mo.time, names, arr, name=fname[:-4])))
+        labels = [f"{c}_moment" if m.coordinates[k].is_rotational else f"{c}_force" for k, c in enumerate(m.coordinate_names)]
+        files.append(Path(write_storage(out / "passive_moments.sto", mo.time, labels, diag.passive_moment, name="passive_moments")))
+    return MuscleReport(mo.time, m.muscle_names, m.coordinate_names, fb, diag, tuple(files))

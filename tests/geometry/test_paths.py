@@ -199,9 +199,11 @@ def conditional_model_text() -> str:
 KNOTS = np.linspace(-2.0, 2.0, 9)
 
 
-def chain_model_text(coupled: bool = False) -> str:
+def chain_model_text(coupled: bool = False, mixed_moving: bool = True) -> str:
     """Ground -pin q1-> a -pin q2-> b (second pin tilted), muscles with moving and
-    conditional points; with ``coupled`` q2 = poly(q1) by a CoordinateCouplerConstraint."""
+    conditional points; with ``coupled`` q2 = poly(q1) by a CoordinateCouplerConstraint.
+    With ``mixed_moving`` the z location of m_moving's insertion is driven by q1 while x
+    and y follow q2 (OpenSim 4.6 refuses that: all three must follow one coordinate)."""
     fx = spline_xml(KNOTS, 0.05 + 0.02 * np.sin(KNOTS))
     fy = spline_xml(KNOTS, -0.1 + 0.03 * KNOTS**2 / 4)
     fz = spline_xml(KNOTS, 0.01 * KNOTS)
@@ -219,7 +221,7 @@ def chain_model_text(coupled: bool = False) -> str:
         muscle_xml("m_moving", [
             point_xml("o", "/ground", (0.05, 1.1, 0.02)),
             point_xml("v", "/bodyset/a", (0.04, -0.35, 0.01)),
-            moving_xml("i", "/bodyset/b", (fx, fy, fz), ("/jointset/j2/q2", "/jointset/j2/q2", "/jointset/j1/q1")),
+            moving_xml("i", "/bodyset/b", (fx, fy, fz), ("/jointset/j2/q2", "/jointset/j2/q2", "/jointset/j1/q1" if mixed_moving else "/jointset/j2/q2")),
         ]),
         # a moving point on body a driven by q2, a coordinate that does not move a
         muscle_xml("m_moving_a", [
@@ -315,11 +317,18 @@ def _conditional_lengths(q):
     return np.array(out_with), np.array(out_without)
 
 
+# OpenSim's ConditionalPathPoint::isActive (ConditionalPathPoint.cpp, 4.x):
+#     value >= get_range(0) - 1e-5 && value <= get_range(1) + 1e-5
+COND_TOL = 1e-5
+
+
 def test_conditional_point_switches_in_and_out_at_its_range_ends(conditional_model):
+    """Active exactly while lo - 1e-5 <= q <= hi + 1e-5, as OpenSim decides it
+    (test_paths_opensim.py checks the same poses against OpenSim itself)."""
     lo, hi = COND_RANGE
-    eps = 1e-7
-    q = np.array([lo - 0.5, lo - eps, lo, lo + eps, 0.5 * (lo + hi), hi - eps, hi, hi + eps, hi + 0.5])
-    active = np.array([False, False, True, True, True, True, True, False, False])
+    out, inn = 2 * COND_TOL, 0.5 * COND_TOL
+    q = np.array([lo - 0.5, lo - out, lo - inn, lo, lo + inn, 0.5 * (lo + hi), hi - inn, hi, hi + inn, hi + out, hi + 0.5])
+    active = np.array([False, False, True, True, True, True, True, True, True, False, False])
     geo = muscle_geometry(conditional_model, q[:, None])
     with_via, without = _conditional_lengths(q)
     expected = np.where(active, with_via, without)
@@ -386,7 +395,8 @@ def test_moving_point_location_follows_its_functions(chain_model):
     loc = np.stack([fx(q[:, 1]), fy(q[:, 1]), fz(q[:, 0])], axis=1)
     expected = np.einsum("fij,fj->fi", kin.R[:, b], loc) + kin.p[:, b]
     j = m.muscle_index("m_moving")
-    np.testing.assert_allclose(geo.points.position[:, 2 + 0 * j], expected, rtol=0, atol=1e-12)
+    idx = sum(len(mu.points) for mu in m.muscles[:j]) + 2  # the insertion, in the flat point table
+    np.testing.assert_allclose(geo.points.position[:, idx], expected, rtol=0, atol=1e-12)
 
 
 def test_coupled_coordinate_moment_arm_is_the_total_derivative(coupled_model):
