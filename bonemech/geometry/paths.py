@@ -48,6 +48,12 @@ class PathTable:
     cond_range: np.ndarray  # (P, 2)
     moving: tuple[int, ...]  # indices of moving points
     candidates: np.ndarray  # (Q,) points whose incoming segment may span bodies or moving points
+    pair_point: np.ndarray  # (Pp,) end point i of a possible segment (prev j -> i) across bodies
+    pair_prev: np.ndarray  # (Pp,) its start point j
+    trip_pair: np.ndarray  # (T,) pair of each (pair, coordinate) term, sorted by trip_flat
+    trip_sign: np.ndarray  # (T,) +1 / -1: the coordinate moves only the end / only the start
+    trip_coord: np.ndarray  # (T,) coordinate index
+    trip_flat: np.ndarray  # (T,) muscle * n_coordinates + coordinate
 
 
 def path_table(model: Model) -> PathTable:
@@ -87,7 +93,39 @@ def path_table(model: Model) -> PathTable:
                 j -= 1
             if span:
                 cand.append(i)
+    # possible segments (j -> i) between different bodies and, for each, the
+    # coordinates that move one end but not the other: only these terms of
+    # dL/dq can be non-zero (a rigid segment's length does not change)
+    A = model.coordinate_affects_body
+    C = len(model.coordinates)
+    pp, pj, tp, ts, tc, tf = [], [], [], [], [], []
+    for i in cand:
+        m = muscle[i]
+        j = i - 1
+        while j >= start[m]:
+            if body[j] != body[i]:
+                sgn = A[:, body[i]].astype(int) - A[:, body[j]].astype(int)
+                ks = np.flatnonzero(sgn)
+                if ks.size:
+                    pid = len(pp)
+                    pp.append(i)
+                    pj.append(j)
+                    for k in ks:
+                        tp.append(pid)
+                        ts.append(float(sgn[k]))
+                        tc.append(int(k))
+                        tf.append(int(m) * C + int(k))
+            if not cond[j]:
+                break
+            j -= 1
+    order = np.argsort(np.array(tf, dtype=int), kind="stable")
     table = PathTable(
+        pair_point=np.array(pp, dtype=int),
+        pair_prev=np.array(pj, dtype=int),
+        trip_pair=np.array(tp, dtype=int)[order],
+        trip_sign=np.array(ts, dtype=float)[order],
+        trip_coord=np.array(tc, dtype=int)[order],
+        trip_flat=np.array(tf, dtype=int)[order],
         body=body,
         muscle=muscle,
         start=np.array(start, dtype=int),
@@ -197,25 +235,22 @@ def partial_moment_arms(model: Model, kin: Kinematics, pts: PathPoints) -> np.nd
     M = model.n_muscles
     C = model.n_coordinates
     A = model.coordinate_affects_body.astype(float)  # (C, B)
-    cand = table.candidates
-    out = np.zeros((F, M, C))
-    if cand.size:
-        u = pts.unit[:, cand]  # (F, Q, 3)
-        Pq = pts.position[:, cand]
-        prev = pts.prev[:, cand]
-        valid = prev >= 0
-        bprev = table.body[np.maximum(prev, 0)]  # (F, Q)
-        At = A.T  # (B, C)
-        s = At[table.body[cand]][None, :, :] - At[bprev]  # (F, Q, C): +1/-1 where k moves one end only
-        s *= valid[:, :, None]
-        c2 = np.cross(Pq, u)
-        G = u @ np.transpose(kin.vel, (0, 2, 1)) + c2 @ np.transpose(kin.omega, (0, 2, 1))  # (F, Q, C)
-        contrib = s * G  # (F, Q, C)
-        # candidates are in muscle order: sum each muscle's run of candidates
-        mus = table.muscle[cand]
-        first = np.flatnonzero(np.r_[True, mus[1:] != mus[:-1]])
-        summed = np.add.reduceat(np.ascontiguousarray(np.transpose(contrib, (1, 0, 2))), first, axis=0)
-        out[:, mus[first], :] -= np.transpose(summed, (1, 0, 2))
+    out = np.zeros((F, M * C))
+    if table.trip_pair.size:
+        ii = table.pair_point
+        # which possible segment is the actual one at each frame
+        mask = (pts.prev[:, ii] == table.pair_prev[None, :]).astype(float)  # (F, Pp)
+        u = pts.unit[:, ii]  # (F, Pp, 3)
+        c2 = np.cross(pts.position[:, ii], u)
+        tp, tc = table.trip_pair, table.trip_coord
+        # d(seg length)/dq_k = sign * (u . v_k + (P x u) . w_k) for the terms that can be non-zero
+        val = np.einsum("ftd,ftd->ft", u[:, tp], kin.vel[:, tc]) + np.einsum("ftd,ftd->ft", c2[:, tp], kin.omega[:, tc])
+        val *= mask[:, tp] * table.trip_sign
+        flat = table.trip_flat
+        first = np.flatnonzero(np.r_[True, flat[1:] != flat[:-1]])
+        summed = np.add.reduceat(np.ascontiguousarray(val.T), first, axis=0)  # (U, F)
+        out[:, flat[first]] = -summed.T
+    out = out.reshape(F, M, C)
     if table.moving:
         dloc = _moving_local(model, table, kin.q, deriv=1)
         for i, dl in dloc.items():
