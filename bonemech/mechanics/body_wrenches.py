@@ -1,0 +1,122 @@
+"""Wrenches on every body: inertial, gravity, external loads, muscles and actuators.
+
+Shapes: F frames, B bodies, M muscles, P path points (all muscles). A wrench is
+``(force (3,), moment (3,))`` in ground, the moment taken about the ground
+origin; arrays are (F, B, 6) with force first.
+
+``net`` = inertial - applied: what the rest of the model must supply to a body
+for it to follow the motion. Summed over a subtree it is the total load the
+joint above that subtree transmits to it (Newton-Euler on the subtree), which is
+how joint reactions and section loads are computed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonemech.errors import DataError
+from bonemech.geometry.paths import ForceLines
+from bonemech.model.model import Model
+
+
+def _wrench(force: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(..., 6) wrench of a force (..., 3) acting at a point (..., 3): moment about the origin."""
+    return np.concatenate([force, np.cross(point, force)], axis=-1)
+
+
+def inertial_wrenches(model: Model, bm, gravity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Inertial wrench (F, B, 6) (rate of change of momentum) and gravity wrench (F, B, 6).
+
+    ``bm`` is a :class:`~bonemech.mechanics.inverse_dynamics.BodyMotion`.
+    """
+    g = model.gravity if gravity is None else np.asarray(gravity, dtype=float)
+    mass = np.array([b.mass for b in model.bodies])
+    Ic = np.array([b.inertia for b in model.bodies])
+    IG = np.einsum("fbij,bjk,fblk->fbil", bm.R, Ic, bm.R)
+    lin = mass[None, :, None] * bm.com_acc
+    Iw = np.einsum("fbij,fbj->fbi", IG, bm.omega)
+    ang = np.einsum("fbij,fbj->fbi", IG, bm.alpha) + np.cross(bm.omega, Iw) + np.cross(bm.com, lin)
+    inertial = np.concatenate([lin, ang], axis=-1)
+    wg = mass[None, :, None] * np.broadcast_to(g, bm.com.shape)
+    grav = _wrench(wg, bm.com)
+    return inertial, grav
+
+
+def muscle_unit_wrenches(lines: ForceLines) -> np.ndarray:
+    """(F, P, 6): the wrench each path point's pull puts on its body per unit tension."""
+    return _wrench(lines.direction, lines.position)
+
+
+def muscle_body_wrenches(model: Model, lines: ForceLines, tension: np.ndarray) -> np.ndarray:
+    """(F, B, 6) muscle wrenches on every body for tensions (F, M) in N."""
+    tension = np.asarray(tension, dtype=float)
+    F = lines.position.shape[0]
+    if tension.shape != (F, model.n_muscles):
+        raise DataError(f"muscle forces: expected shape ({F}, {model.n_muscles}), found {tension.shape}")
+    w = muscle_unit_wrenches(lines) * tension[:, lines.muscle][..., None]
+    out = np.zeros((F, model.n_bodies, 6))
+    order = np.argsort(lines.body, kind="stable")
+    bodies = lines.body[order]
+    first = np.flatnonzero(np.r_[True, bodies[1:] != bodies[:-1]])
+    summed = np.add.reduceat(np.ascontiguousarray(np.transpose(w[:, order], (1, 0, 2))), first, axis=0)
+    out[:, bodies[first]] = np.transpose(summed, (1, 0, 2))
+    return out
+
+
+def actuator_body_wrenches(model: Model, actuators, kin, actuator_forces: np.ndarray) -> np.ndarray:
+    """(F, B, 6) wrenches of Point and Torque actuators for their forces (F, A) (N or N m).
+
+    CoordinateActuators are generalized (mobility) forces, not body loads: they
+    are left out here and enter the generalized-force balance instead.
+    """
+    from bonemech.io.actuators import PointActuator, TorqueActuator
+    from bonemech.mechanics.actuators import _body
+
+    acts = [a for a in actuators.actuators if a.enabled]
+    F = kin.q.shape[0]
+    f = np.asarray(actuator_forces, dtype=float)
+    if f.shape != (F, len(acts)):
+        raise DataError(f"actuator forces: expected shape ({F}, {len(acts)}), found {f.shape}")
+    out = np.zeros((F, model.n_bodies, 6))
+    src = actuators.path or "actuators"
+    for r, a in enumerate(acts):
+        if isinstance(a, PointActuator):
+            b = _body(model, a.body, a, src)
+            d = np.asarray(a.direction, float)
+            d = d / np.linalg.norm(d)
+            dG = np.broadcast_to(d, (F, 3)) if a.force_is_global else kin.R[:, b] @ d
+            pt = np.asarray(a.point, float)
+            PG = np.broadcast_to(pt, (F, 3)) if a.point_is_global else kin.R[:, b] @ pt + kin.p[:, b]
+            out[:, b] += _wrench(dG * f[:, r, None], PG)
+        elif isinstance(a, TorqueActuator):
+            ba = _body(model, a.bodyA, a, src)
+            ax = np.asarray(a.axis, float)
+            ax = ax / np.linalg.norm(ax)
+            tG = (np.broadcast_to(ax, (F, 3)) if a.torque_is_global else kin.R[:, ba] @ ax) * f[:, r, None]
+            out[:, ba, 3:] += tG
+            if a.bodyB:
+                out[:, _body(model, a.bodyB, a, src), 3:] -= tG
+    return out
+
+
+@dataclass(frozen=True)
+class BodyWrenches:
+    """Per-body wrenches (F, B, 6), ground axes, moments about the ground origin."""
+
+    inertial: np.ndarray
+    gravity: np.ndarray
+    external: np.ndarray
+    muscles: np.ndarray
+    actuators: np.ndarray
+
+    @property
+    def net(self) -> np.ndarray:
+        """inertial - applied (F, B, 6)."""
+        return self.inertial - self.gravity - self.external - self.muscles - self.actuators
+
+
+def subtree_matrix(model: Model) -> np.ndarray:
+    """(B, B) float: ``S[r, b] = 1`` when body b is r or lies below r in the tree."""
+    return model._ancestors.T.astype(float)
