@@ -136,7 +136,169 @@ def fiber_forces(params, curves, lm, activation, v_fiber=None, l_mtu=None) -> Fi
 
 
 # ----------------------------------------------------------- the core solver
-def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None, v_fixed=None, guess=None):
+# Stopping rule of the Newton iteration: |F_T - F_M cos(alpha)| <= _RESIDUAL_TOL * F_max,
+# after which one more Newton step is taken from the last evaluated point (quadratic
+# convergence makes its error ~(residual)^2; where a curve has a kink the step is kept
+# only inside the bracket, so the error stays <= ~2 * _RESIDUAL_TOL * F_max).
+_RESIDUAL_TOL = 1e-9
+
+
+class _PublicCurves:
+    """Fused-kernel interface over any object with the public CurveSet methods
+    (used when ``curves`` is not a :class:`bonemech.muscle.curves.CurveSet`)."""
+
+    def __init__(self, curves):
+        self.c = curves
+
+    def _fl_fd(self, x):
+        return self.c.active_force_length(x), self.c.active_force_length(x, 1)
+
+    def _fpe_fd(self, x):
+        return self.c.passive_force_length(x), self.c.passive_force_length(x, 1)
+
+    def _ft_fd(self, lt):
+        return self.c.tendon_force_length(lt), self.c.tendon_force_length(lt, 1)
+
+    def _fv_prep(self, activation):
+        return np.asarray(activation, float)[None]
+
+    def _fv_fd(self, v, prep):
+        return self.c.force_velocity(v, 0, prep[0]), self.c.force_velocity(v, 1, prep[0])
+
+
+class _Residual:
+    """Fibre-tendon equilibrium residual and its slope for a fixed set of muscles.
+
+    Everything that does not change between Newton iterations or time steps is
+    computed once here (parameter arrays, the per-family curve kernels of
+    :meth:`bonemech.muscle.curves.CurveSet._kernels`); :meth:`__call__` evaluates
+
+        r(l_M) = f_T(l_T / l_s) - (a f_L f_V + f_PE) cos(alpha)      (units of F_max)
+        dr/dl_M = -f_T' / (l_s cos(alpha)) - dfm cos(alpha) - fm dcos(alpha)/dl_M
+
+    with l_T = l_MTU - l_M cos(alpha) (so dl_T/dl_M = -1/cos(alpha)), on rows of
+    shape (n_muscles,) or stacks (..., n_muscles).
+    """
+
+    def __init__(self, params, curves):
+        self.lo = np.asarray(params.optimal_fiber_length, float)
+        self.F0 = np.asarray(params.max_isometric_force, float)
+        self.ls = np.asarray(params.tendon_slack_length, float)
+        self.vmax_lo = np.asarray(params.max_contraction_velocity, float) * self.lo
+        self.h = _pen_height(params)
+        self.h2 = self.h * self.h
+        self.inv_lo = 1.0 / self.lo
+        self.inv_ls = 1.0 / self.ls
+        groups = curves._kernels() if hasattr(curves, "_kernels") else [(None, _PublicCurves(curves))]
+        self.groups = groups
+        self.single = groups[0][1] if len(groups) == 1 and groups[0][0] is None else None
+
+    def fv_prep(self, a):
+        """Per-group activation data of the force-velocity kernels; a (..., n_muscles)."""
+        if self.single is not None:
+            return [self.single._fv_prep(a)]
+        return [impl._fv_prep(a[..., idx]) for idx, impl in self.groups]
+
+    def _curves(self, ln, tn, vn, preps):
+        if self.single is not None:
+            g = self.single
+            fl, dfl = g._fl_fd(ln)
+            fpe, dfpe = g._fpe_fd(ln)
+            ft, dft = g._ft_fd(tn)
+            fv, dfv = g._fv_fd(vn, preps[0]) if vn is not None else (None, None)
+            return fl, dfl, fpe, dfpe, ft, dft, fv, dfv
+        out = [np.empty(ln.shape) for _ in range(6 if vn is None else 8)]
+        for (idx, g), prep in zip(self.groups, preps):
+            vals = g._fl_fd(ln[..., idx]) + g._fpe_fd(ln[..., idx]) + g._ft_fd(tn[..., idx])
+            if vn is not None:
+                vals = vals + g._fv_fd(vn[..., idx], prep)
+            for o, v in zip(out, vals):
+                o[..., idx] = v
+        return tuple(out) + ((None, None) if vn is None else ())
+
+    def __call__(self, lm, tn0, a, preps=None, lm_prev=None, inv_dtv=None, fv_fixed=None):
+        """(r, dr/dl_M): ``tn0`` = l_MTU / l_s; velocity from (lm - lm_prev) * inv_dtv
+        (backward Euler, inv_dtv = 1 / (dt v_max l_o)) if ``lm_prev`` is given, else
+        f_V = ``fv_fixed`` (held), else f_V = 1."""
+        lm2 = lm * lm
+        x = np.sqrt(np.maximum(lm2 - self.h2, 0.0))
+        cos_a = x / lm
+        ln = lm * self.inv_lo
+        tn = tn0 - x * self.inv_ls
+        vn = None if lm_prev is None else (lm - lm_prev) * inv_dtv
+        fl, dfl, fpe, dfpe, ft, dft, fv, dfv = self._curves(ln, tn, vn, preps)
+        afl = a * fl
+        if vn is None:
+            fv = 1.0 if fv_fixed is None else fv_fixed
+            dfm = (a * dfl * fv + dfpe) * self.inv_lo
+        else:
+            dfm = (a * dfl * fv + dfpe) * self.inv_lo + afl * dfv * inv_dtv
+        fm = afl * fv + fpe
+        r = ft - fm * cos_a
+        lm2 *= np.maximum(x, 1e-300)
+        dcos = self.h2 / lm2  # d cos(alpha) / d l_M = h^2 / (l_M^2 x)
+        dr = dft * self.inv_ls
+        dr /= cos_a
+        dr += dfm * cos_a
+        dr += fm * dcos
+        np.negative(dr, out=dr)
+        return r, dr
+
+
+def _bracket(res, l_mtu, shape):
+    """Initial bracket [h, rigid-tendon length] of the fibre length (see _solve_fiber_length)."""
+    lo, h = res.lo, res.h
+    x = l_mtu - res.ls
+    lm_hi = np.maximum(np.sqrt(h * h + x * x), 1e-3 * lo) * (1 + 1e-12)
+    lm_lo = np.broadcast_to(np.maximum(h * (1 + 1e-9), 1e-3 * lo), shape)
+    return np.minimum(lm_lo, lm_hi * (1 - 1e-9)), lm_hi
+
+
+def _newton(res, lm, lm_lo, lm_hi, args, names):
+    """Bracketed Newton on ``res(lm, *args)``; lm, lm_lo, lm_hi are updated copies.
+
+    The bracket shrinks with the sign of the residual (r > 0: fibre too short); a
+    Newton step that leaves it, is not finite, or does not halve |r| (kinks of the
+    curves) is replaced by bisection, for those muscles only. Converged muscles
+    (|r| <= tol) are held; when all are, one last Newton step is taken (see
+    ``_RESIDUAL_TOL``).
+    """
+    tol = _RESIDUAL_TOL
+    width_tol = 1e-13 * res.lo
+    r_prev = None
+    for _ in range(_NEWTON_MAXITER):
+        r, dr = res(lm, *args)
+        step = lm - r / dr if np.all(dr != 0) else _safe_step(lm, r, dr)
+        pos = r > 0
+        lm_lo = np.where(pos, lm, lm_lo)
+        lm_hi = np.where(pos, lm_hi, lm)
+        ar = np.abs(r)
+        done = ar <= tol
+        inside = (step > lm_lo) & (step < lm_hi)  # False for non-finite steps
+        if done.all():
+            return np.where(inside, step, lm)
+        if np.all(done | (lm_hi - lm_lo <= width_tol)):
+            return lm
+        if r_prev is not None:
+            inside &= ar <= 0.5 * r_prev
+        r_prev = ar
+        new = np.where(inside, step, 0.5 * (lm_lo + lm_hi))
+        lm = np.where(done, lm, new)
+    worst = np.unravel_index(np.argmax(np.abs(r)), r.shape)
+    raise SolverError(
+        f"fibre-tendon equilibrium did not converge for muscle {names[worst[-1]]!r} "
+        f"(residual {r[worst] * res.F0[worst[-1]]:.3g} N after {_NEWTON_MAXITER} iterations); "
+        "check its parameters and l_mtu"
+    )
+
+
+def _safe_step(lm, r, dr):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return lm - r / dr
+
+
+def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None, v_fixed=None, guess=None,
+                        _res=None):
     """Solve F_T(l_M) = F_M(l_M, v) cos(alpha) for l_M, vectorised.
 
     Velocity: ``(l_M - lm_prev) / dt`` if ``lm_prev`` is given (backward Euler),
@@ -144,72 +306,29 @@ def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None
     Bracketed Newton: the bracket [h, rigid-tendon length] always holds a root
     because the residual is >= 0 at the short end (cos(alpha) -> 0) and <= 0 at
     the long end (slack tendon); a Newton step leaving the bracket is replaced by
-    bisection. Shapes broadcast over (..., n_muscles).
+    bisection. Shapes broadcast over (..., n_muscles). Converged when the force
+    residual is below ``_RESIDUAL_TOL`` F_max (then one more Newton step).
     """
-    lo = np.asarray(params.optimal_fiber_length, float)
-    F0 = np.asarray(params.max_isometric_force, float)
-    ls = np.asarray(params.tendon_slack_length, float)
-    vmax_lo = np.asarray(params.max_contraction_velocity, float) * lo
-    h = _pen_height(params)
+    res = _Residual(params, curves) if _res is None else _res
     a = np.asarray(activation, float)
     shape = np.broadcast_shapes(np.shape(l_mtu), np.shape(a))
     l_mtu = np.broadcast_to(l_mtu, shape)
     a = np.broadcast_to(a, shape)
-
-    lm_hi, _, _ = rigid_tendon_fiber_kinematics(params, l_mtu)
-    lm_hi = np.maximum(lm_hi, 1e-3 * lo) * (1 + 1e-12)
-    lm_lo = np.broadcast_to(np.maximum(h * (1 + 1e-9), 1e-3 * lo), shape).copy()
-    lm_lo = np.minimum(lm_lo, lm_hi * (1 - 1e-9))
-    if guess is None:
-        lm = np.clip(np.broadcast_to(lo, shape), lm_lo, lm_hi)
+    lm_lo, lm_hi = _bracket(res, l_mtu, shape)
+    lm = np.clip(np.broadcast_to(res.lo, shape) if guess is None else guess, lm_lo, lm_hi)
+    tn0 = l_mtu * res.inv_ls
+    if lm_prev is not None:
+        args = (tn0, a, res.fv_prep(a), lm_prev, 1.0 / (dt * res.vmax_lo))
+    elif v_fixed is not None:
+        fv = np.empty(shape)
+        for idx, g in res.groups:
+            sl = Ellipsis if idx is None else (Ellipsis, idx)
+            vi = np.broadcast_to(v_fixed / res.vmax_lo, shape)[sl]
+            fv[sl] = g._fv_fd(vi, g._fv_prep(a[sl]))[0]
+        args = (tn0, a, None, None, None, fv)
     else:
-        lm = np.clip(guess, lm_lo, lm_hi)
-    lm = np.array(lm, dtype=float)
-
-    tol = 1e-9 * F0
-    r_prev = np.full(shape, np.inf)
-    for _ in range(_NEWTON_MAXITER):
-        x = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
-        cos_a = x / lm
-        dcos = h * h / (lm * lm * np.maximum(x, 1e-300))  # d cos(alpha) / d l_M
-        ln = lm / lo
-        fl, dfl = curves.active_force_length(ln), curves.active_force_length(ln, deriv=1)
-        fpe, dfpe = curves.passive_force_length(ln), curves.passive_force_length(ln, deriv=1)
-        if lm_prev is not None:
-            vn = (lm - lm_prev) / (dt * vmax_lo)
-            fv, dfv = curves.force_velocity(vn, 0, a), curves.force_velocity(vn, 1, a)
-            dvn = 1.0 / (dt * vmax_lo)
-        elif v_fixed is not None:
-            fv, dfv, dvn = curves.force_velocity(v_fixed / vmax_lo, 0, a), 0.0, 0.0
-        else:
-            fv, dfv, dvn = 1.0, 0.0, 0.0
-        fm = a * fl * fv + fpe
-        tn = (l_mtu - x) / ls
-        ft, dft = curves.tendon_force_length(tn), curves.tendon_force_length(tn, deriv=1)
-        r = F0 * (ft - fm * cos_a)
-        dfm = (a * dfl * fv + fpe * 0 + dfpe) / lo + a * fl * dfv * dvn
-        dr = F0 * (-dft * cos_a / ls - dfm * cos_a - fm * dcos)
-        done = np.abs(r) <= tol
-        if np.all(done | (lm_hi - lm_lo <= 1e-13 * lo)):
-            break
-        # shrink the bracket with the sign of the residual (r > 0: fibre too short)
-        pos = r > 0
-        lm_lo = np.where(pos & ~done, lm, lm_lo)
-        lm_hi = np.where(~pos & ~done, lm, lm_hi)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = lm - r / dr
-        # bisect when Newton leaves the bracket or stalls (kinks of the curves)
-        bad = ~np.isfinite(step) | (step <= lm_lo) | (step >= lm_hi) | (np.abs(r) > 0.5 * r_prev)
-        r_prev = np.abs(r)
-        lm = np.where(done, lm, np.where(bad, 0.5 * (lm_lo + lm_hi), step))
-    else:
-        worst = np.unravel_index(np.argmax(np.abs(r) / F0), r.shape)
-        raise SolverError(
-            f"fibre-tendon equilibrium did not converge for muscle {params.names[worst[-1]]!r} "
-            f"(residual {r[worst]:.3g} N after {_NEWTON_MAXITER} iterations); "
-            "check its parameters and l_mtu"
-        )
-    return lm
+        args = (tn0, a)
+    return _newton(res, lm, lm_lo, lm_hi, args, params.names)
 
 
 # ---------------------------------------------------------------- public API
@@ -358,28 +477,65 @@ def integrate_contraction(
         return ContractionResult(t, u, a, lm, vf, ff.active_along_tendon + ff.passive_along_tendon,
                                  ff.passive_along_tendon)
 
-    lm = np.empty((n_f, n_m))
-    lm[0] = (
-        _solve_fiber_length(params, curves, l[0], a[0])
+    res = _Residual(params, curves)
+    lm0 = (
+        _solve_fiber_length(params, curves, l[0], a[0], _res=res)
         if fiber_length0 is None
         else np.broadcast_to(np.asarray(fiber_length0, float), (n_m,))
     )
-    for k in range(n_f - 1):  # sequential in time
-        guess = lm[k] if k == 0 else 2 * lm[k] - lm[k - 1]  # linear predictor
-        if ns == 1:
-            lm[k + 1] = _solve_fiber_length(
-                params, curves, l[k + 1], a[k + 1], lm_prev=lm[k], dt=dts[k], guess=guess
-            )
-            continue
-        h_, ak, lk = dts[k] / ns, a[k], lm[k]
-        for j in range(1, ns + 1):
-            ak = activation_step(ak, u[k], h_, ta, td, activation_form, a_min)
-            lj = l[k] + (l[k + 1] - l[k]) * (j / ns)
-            lk = _solve_fiber_length(params, curves, lj, ak, lm_prev=lk, dt=h_, guess=lk)
-        lm[k + 1] = lk
+    if ns == 1:
+        lf, af, dtf = l, a, dts
+    else:  # the substep grid: l_MTU linear in each interval, activation stepped exactly
+        frac = np.arange(1, ns + 1) / ns
+        lf = np.empty(((n_f - 1) * ns + 1, n_m))
+        af = np.empty_like(lf)
+        lf[0], af[0] = l[0], a[0]
+        ak = a[:-1]
+        for j in range(ns):
+            ak = activation_step(ak, u[:-1], (dts / ns)[:, None], ta, td, activation_form, a_min)
+            lf[1 + j::ns] = l[:-1] + (l[1:] - l[:-1]) * frac[j]
+            af[1 + j::ns] = ak
+        dtf = np.repeat(dts / ns, ns)
+    lm = _integrate_fiber_length(res, lf, af, dtf, lm0, params.names)[::ns]
     vf = _backward_diff(lm, t)
     ff = fiber_forces(params, curves, lm, a, None, l)
     return ContractionResult(t, u, a, lm, vf, ff.tendon_force, ff.passive_along_tendon)
+
+
+_PREDICTOR = 2
+
+
+def _integrate_fiber_length(res, l, a, dts, lm0, names):
+    """Backward-Euler fibre lengths (n_steps, n_muscles) along l (n_steps, n_muscles)
+    with activation a (n_steps, n_muscles) at the end of each step, steps dts (n_steps - 1,).
+
+    Everything that does not depend on the fibre state is computed for all steps
+    before the (sequential) time loop: brackets, l_MTU / l_s, 1 / (dt v_max l_o) and
+    the activation data of the force-velocity curves. Each step starts from the
+    quadratic extrapolation of the last three solutions (error O(dt^3) times the third
+    derivative of l_M), clipped to the bracket.
+    """
+    n_s, n_m = l.shape
+    lm_lo, lm_hi = _bracket(res, l, l.shape)
+    tn0 = l * res.inv_ls
+    inv_dtv = 1.0 / (dts[:, None] * res.vmax_lo)
+    preps = res.fv_prep(a)
+    lm = np.empty((n_s, n_m))
+    lm[0] = lm0
+    for k in range(n_s - 1):  # sequential in time
+        if k >= 2 and _PREDICTOR == 2:
+            guess = lm[k] - lm[k - 1]
+            guess *= 3.0
+            guess += lm[k - 2]
+        elif k >= 1:
+            guess = 2.0 * lm[k] - lm[k - 1]
+        else:
+            guess = lm[0]
+        lo_b, hi_b = lm_lo[k + 1], lm_hi[k + 1]
+        guess = np.minimum(np.maximum(guess, lo_b), hi_b)
+        lm[k + 1] = _newton(res, guess, lo_b, hi_b,
+                            (tn0[k + 1], a[k + 1], [p[:, k + 1] for p in preps], lm[k], inv_dtv[k]), names)
+    return lm
 
 
 def _backward_diff(x, t):

@@ -268,6 +268,30 @@ def _check_deriv(deriv, allowed=(0, 1)) -> int:
     return int(deriv)
 
 
+class _FusedKernels:
+    """Internal fast path (used by :mod:`bonemech.muscle.contraction`): each curve's value
+    and derivative from one call, on arrays whose last axis is this group's muscles, with
+    no argument checks. ``_fv_prep(activation)`` returns an array of shape (m, *shape of
+    activation) holding what the force-velocity curve needs from the activation, computed
+    once outside a solver's inner loop; ``_fv_fd(v, prep)`` takes it. The defaults call the
+    public methods; families override them with fused versions of the same formulas."""
+
+    def _fl_fd(self, x):
+        return self.active_force_length(x, 0), self.active_force_length(x, 1)
+
+    def _fpe_fd(self, x):
+        return self.passive_force_length(x, 0), self.passive_force_length(x, 1)
+
+    def _ft_fd(self, lt):
+        return self.tendon_force_length(lt, 0), self.tendon_force_length(lt, 1)
+
+    def _fv_prep(self, activation):
+        return np.asarray(activation, dtype=float)[None]
+
+    def _fv_fd(self, v, prep):
+        return self.force_velocity(v, 0, prep[0]), self.force_velocity(v, 1, prep[0])
+
+
 # ---------------------------------------------------------------------------
 # De Groote-Fregly 2016
 # ---------------------------------------------------------------------------
@@ -289,7 +313,7 @@ _DG_MIN_NORM_FIBER_LENGTH = 0.2
 _DG_MAX_NORM_FIBER_LENGTH = 1.8
 
 
-class _DeGroote:
+class _DeGroote(_FusedKernels):
     """De Groote-Fregly 2016 curves for a group of muscles (arrays over the group)."""
 
     name = "degroote2016"
@@ -364,7 +388,7 @@ _E3 = math.exp(3.0)
 _TH_ETOE_FACTOR = 99.0 * _E3 / (166.0 * _E3 - 67.0)  # eToe = factor * e0
 
 
-class _Thelen:
+class _Thelen(_FusedKernels):
     """Thelen 2003 curves as OpenSim's Thelen2003Muscle evaluates them."""
 
     name = "thelen2003"
@@ -402,6 +426,66 @@ class _Thelen:
                 )
         self.e_toe = _TH_ETOE_FACTOR * self.e0_tendon
         self.k_lin = 0.67 / (self.e0_tendon - self.e_toe)
+        # constants of the fused kernels (_fl_fd, ...; the same formulas as the public methods)
+        self._nk_active = -1.0 / self.k_active
+        self._kpe_e0 = self.k_passive / self.e0_muscle
+        self._pe_scale = 1.0 / (np.exp(self.k_passive) - 1.0)
+        self._dpe_scale = self._kpe_e0 * self._pe_scale
+        self._toe_rate = _TH_KTOE / self.e_toe
+        self._toe_c = _TH_FTOE / (math.exp(_TH_KTOE) - 1.0)
+        self._dtoe_c = self._toe_c * self._toe_rate
+
+    # fused kernels (internal fast path, see _FusedKernels) ----------------------
+    def _fl_fd(self, x):
+        d = x - 1.0
+        g = np.exp(d * d * self._nk_active)
+        dg = d * g
+        dg *= 2.0 * self._nk_active
+        return g, dg
+
+    def _fpe_fd(self, x):
+        ex = np.exp((x - 1.0) * self._kpe_e0)
+        on = x > 1.0
+        return np.where(on, (ex - 1.0) * self._pe_scale, 0.0), np.where(on, ex * self._dpe_scale, 0.0)
+
+    def _ft_fd(self, lt):
+        x = lt - 1.0
+        et = self.e_toe
+        ex = np.exp(np.minimum(x, et) * self._toe_rate)
+        lin_ = x > et
+        slack = x <= 0.0
+        f = np.where(lin_, self.k_lin * (x - et) + _TH_FTOE, (ex - 1.0) * self._toe_c)
+        df = np.where(lin_, self.k_lin, ex * self._dtoe_c)
+        f[slack] = 0.0
+        df[slack] = 0.0
+        return f, df
+
+    def _fv_prep(self, activation):
+        k = self._k(np.asarray(activation, dtype=float))
+        fv1, v1, s1 = self._ecc_limit(k)
+        af, flen = self.af, self.flen
+        c = 2.0 + 2.0 / af
+        L = flen - 1.0
+        kL = k * L
+        return np.stack(np.broadcast_arrays(
+            -k, k, v1, fv1, 1.0 / s1, kL, c, c * flen, k * (1.0 + 1.0 / af), c * kL * L, 1.0 / af))
+
+    def _fv_fd(self, v, prep):
+        mk, k, v1, fv1, is1, kL, c, cflen, kcon, ckLL, iaf = prep
+        vc = np.minimum(np.maximum(v, mk), 0.0)  # shortening branch, v in (-k, 0]
+        dc = k - vc * iaf
+        ve = np.minimum(np.maximum(v, 0.0), v1)  # lengthening branch, v in (0, v1)
+        de = kL + c * ve
+        mid = v < v1
+        f = np.where(mid, (cflen * ve + kL) / de, fv1 + (v - v1) * is1)
+        df = np.where(mid, ckLL / (de * de), is1)
+        neg = v <= 0.0
+        np.copyto(f, (k + vc) / dc, where=neg)
+        np.copyto(df, kcon / (dc * dc), where=neg)
+        low = v <= mk
+        f[low] = 0.0
+        df[low] = 0.0
+        return f, df
 
     # force-length -----------------------------------------------------------
     def active_force_length(self, x, deriv):
@@ -595,6 +679,26 @@ class _Segmented:
             yin = _bezier_du(u, py) / _bezier_du(u, px)
             yout = np.where(xf < self.x0, self.dydx0, self.dydx1) + 0.0 * xf
         return np.where(inside, yin, yout).reshape(shape)
+
+    def _fd(self, x):
+        """(value, derivative) as ``__call__`` gives them, with one solve for u."""
+        x = np.asarray(x, dtype=float)
+        shape = x.shape
+        n_m, n_seg, _ = self.X.shape
+        xf = x.reshape(-1, n_m)
+        mi = np.broadcast_to(np.arange(n_m), xf.shape)
+        starts = self.X[:, :, 0]
+        idx = np.clip((xf[..., None] >= starts[None, :, :]).sum(-1) - 1, 0, n_seg - 1)
+        px = self.X[mi, idx]
+        py = self.Y[mi, idx]
+        inside = (xf >= self.x0) & (xf <= self.x1)
+        u = _solve_u(np.where(inside, xf, px[..., 0]), px)
+        below = xf < self.x0
+        y = np.where(inside, _bezier(u, py), np.where(below, self.y0 + self.dydx0 * (xf - self.x0),
+                                                      self.y1 + self.dydx1 * (xf - self.x1)))
+        dy = np.where(inside, _bezier_du(u, py) / _bezier_du(u, px),
+                      np.where(below, self.dydx0, self.dydx1) + 0.0 * xf)
+        return y.reshape(shape), dy.reshape(shape)
 
 
 def _bezier(u, p):
@@ -817,7 +921,7 @@ def _inverse_slope(d):
     return np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 0.0)
 
 
-class _Millard:
+class _Millard(_FusedKernels):
     """Millard 2012 curves (OpenSim's SmoothSegmentedFunction) for a group of muscles."""
 
     name = "millard2012"
@@ -859,6 +963,18 @@ class _Millard:
 
     def tendon_force_length_inverse(self, ft):
         return self.ft_inv(ft, 0)
+
+    def _fl_fd(self, x):
+        return self.fl._fd(x)
+
+    def _fpe_fd(self, x):
+        return self.fp._fd(x)
+
+    def _ft_fd(self, lt):
+        return self.ft._fd(lt)
+
+    def _fv_fd(self, v, prep):
+        return self.fv._fd(v)
 
     def min_norm_fiber_length(self):
         return self.min_active
@@ -997,6 +1113,14 @@ class CurveSet:
         for idx, impl in self._groups:
             out[idx] = impl.min_norm_fiber_length()
         return out
+
+    def _kernels(self):
+        """Internal fast path: [(idx, impl)] per family group, ``impl`` with the fused
+        kernels of :class:`_FusedKernels` over the muscles ``idx``; ``idx`` is None when
+        one family covers all muscles in order (no gathering needed)."""
+        if len(self._groups) == 1 and np.array_equal(self._groups[0][0], np.arange(self.n_muscles)):
+            return [(None, self._groups[0][1])]
+        return list(self._groups)
 
     def __repr__(self) -> str:
         counts = {f: self.family.count(f) for f in FAMILIES if f in self.family}

@@ -246,3 +246,24 @@ def test_tiny_coupler_moment_arm_matches_opensim(tmp_path, osim_cwd):
     )
     np.testing.assert_allclose(geo.length, L, rtol=0, atol=TOL_LENGTH)
     np.testing.assert_allclose(geo.moment_arms[:, :, 0], R[:, :, 0], rtol=0, atol=TOL_MOMENT_ARM)
+
+
+def test_tiny_moving_point_with_missing_location_functions_matches_opensim(tmp_path, osim_cwd):
+    """A MovingPathPoint that gives only x_location: OpenSim 4.6 ignores the point's
+    <location> and puts the other components at 0."""
+    fx = tiny.spline_xml(tiny.KNOTS, 0.05 + 0.02 * np.sin(tiny.KNOTS))
+    sockets = "".join(f"<socket_{a}_coordinate>/jointset/pin/q</socket_{a}_coordinate>" for a in "xyz")
+    moving = (
+        '<MovingPathPoint name="i"><socket_parent_frame>/bodyset/link</socket_parent_frame>'
+        f"<location>0.1 0.2 0.3</location>{sockets}<x_location>{fx}</x_location></MovingPathPoint>"
+    )
+    text = tiny.model_xml(
+        "moving_x_only",
+        [tiny.body_xml("link")],
+        [tiny.pin_xml("pin", "/ground", "/bodyset/link", "q")],
+        [tiny.muscle_xml("m", [tiny.point_xml("o", "/ground", (0.3, 0.4, 0.05)), moving])],
+    )
+    q = np.linspace(-1.5, 1.5, 7)[:, None]
+    geo, L, R, _ = _tiny_against_opensim(tmp_path, "moving_x_only", text, q)
+    np.testing.assert_allclose(geo.length, L, rtol=0, atol=TOL_LENGTH)
+    np.testing.assert_allclose(geo.moment_arms[:, :, 0], R[:, :, 0], rtol=0, atol=TOL_MOMENT_ARM)

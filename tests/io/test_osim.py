@@ -535,3 +535,20 @@ def test_broken_models_fail_only_with_bonemech_errors(tmp_path):
             escaped.append(f"{what}: {type(exc).__name__}: {exc}")
     assert n > 300
     assert not escaped, "raw exceptions: " + " | ".join(escaped)
+
+
+def test_thelen_muscle_reads_pennation_as_opensim_does(tmp_path, osim_cwd):
+    """Thelen2003Muscle's property is pennation_angle_at_optimal; OpenSim 4.6 ignores a
+    <pennation_angle> element on it (it belongs to the deprecated Schutte/Delp muscles),
+    so the same file must give the same pennation in both."""
+    text = _good_text()
+    i = text.index('name="flexor"')
+    a = text.index("<pennation_angle_at_optimal>", i)
+    b = text.index("</pennation_angle_at_optimal>", a) + len("</pennation_angle_at_optimal>")
+    text = text[:a] + "<pennation_angle>0.2</pennation_angle>" + text[b:]
+    p = _write(tmp_path, text)
+    m = read_osim(p)
+    om = osim.Model(str(p))
+    om.initSystem()
+    expected = om.getMuscles().get("flexor").getPennationAngleAtOptimalFiberLength()
+    assert m.muscle_parameters.pennation_angle_at_optimal[0] == pytest.approx(expected, abs=1e-12)
