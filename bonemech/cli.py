@@ -80,6 +80,16 @@ def cmd_so(args) -> int:
     if args.setup:
         if args.model or args.coordinates:
             raise BonemechError("so: give either --setup FILE.xml or MODEL COORDINATES, not both")
+        # the setup file says these; refuse silently overriding or ignoring them
+        given = [opt for opt, val, default in (
+            ("--external-loads", args.external_loads, None), ("--actuators", args.actuators, None),
+            ("--cost", args.cost, None), ("--activation-exponent", args.activation_exponent, 2.0),
+            ("--bounds", args.bounds, "rigid_flv"), ("--lowpass", args.lowpass, None)) if val != default]
+        if given:
+            raise BonemechError(
+                f"so --setup: {', '.join(given)} cannot be combined with a setup file (it sets them); "
+                "edit the setup file or run 'bonemech so MODEL COORDINATES ...' instead"
+            )
         run = static_optimization_from_setup(args.setup, out=args.out, solver=args.solver, progress=True)
     else:
         if not (args.model and args.coordinates):
@@ -168,7 +178,9 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("default")
             return int(args.func(args) or 0)
     except BonemechError as exc:
-        _console().print(f"[bold red]error:[/bold red] {exc}", highlight=False)
+        # plain text on stderr, one line, whatever the terminal width
+        msg = " ".join(str(exc).split())
+        print(f"error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         _console().print("[yellow]interrupted[/yellow]")

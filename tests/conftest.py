@@ -25,6 +25,16 @@ def shared_data_dir() -> Path:
     return d
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _run_in_temporary_directory(tmp_path_factory):
+    """OpenSim writes opensim.log into the working directory: keep it out of the
+    repository and out of the read-only reference data."""
+    old = os.getcwd()
+    os.chdir(tmp_path_factory.mktemp("cwd"))
+    yield
+    os.chdir(old)
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     return shared_data_dir()

@@ -14,7 +14,8 @@ F frames, M muscles, C coordinates, P path points of all muscles together
 
 A path's length is the sum of the distances between consecutive *active*
 points: ConditionalPathPoints are active while their coordinate lies within
-their range (ends included), as in OpenSim's ConditionalPathPoint::isActive.
+their range widened by 1e-5 at both ends, as in OpenSim's
+ConditionalPathPoint::isActive.
 Wrap surfaces are not applied yet.
 """
 
@@ -196,7 +197,8 @@ def path_points(model: Model, kin: Kinematics) -> PathPoints:
     if table.conditional.any():
         ci = np.flatnonzero(table.conditional)
         qc = q[:, table.cond_coord[ci]]
-        active[:, ci] = (qc >= table.cond_range[ci, 0]) & (qc <= table.cond_range[ci, 1])
+        # OpenSim's ConditionalPathPoint::isActive widens the range by 1e-5 at both ends
+        active[:, ci] = (qc >= table.cond_range[ci, 0] - 1e-5) & (qc <= table.cond_range[ci, 1] + 1e-5)
     idx = np.broadcast_to(np.arange(P), (F, P))
     last = np.maximum.accumulate(np.where(active, idx, -1), axis=1)
     prev = np.full((F, P), -1, dtype=int)

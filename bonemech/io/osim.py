@@ -558,8 +558,9 @@ class _Importer:
             cn = p.find(v4) or p.find(v3)
             i = "xyz".index(ax)
             if fn is None or not fn.children:
+                # OpenSim 4 ignores <location> on a MovingPathPoint: a missing function is 0
                 ks.append(-1)
-                fs.append(Constant(float(loc[i])))
+                fs.append(Constant(0.0))
                 continue
             fs.append(_function(fn))
             ks.append(self._coord_ref(cn, p) if cn is not None and cn.text else -1)
@@ -588,7 +589,10 @@ class _Importer:
     def _hill(self, f: Node) -> dict:
         cls = f.tag
         ta, td, amin = _TAU_DEFAULTS.get(cls, (0.01, 0.04, 0.01))
-        pen_tag = "pennation_angle_at_optimal" if f.find("pennation_angle_at_optimal") is not None else "pennation_angle"
+        deprecated = cls.endswith("_Deprecated") or cls in ("Schutte1993Muscle", "Delp1990Muscle")
+        # <pennation_angle> belongs to the deprecated Schutte/Delp muscles only; OpenSim
+        # ignores it on the others
+        pen_tag = "pennation_angle" if deprecated and f.find("pennation_angle_at_optimal") is None else "pennation_angle_at_optimal"
         d = dict(
             model_class=cls,
             max_isometric_force=_child_float(f, "max_isometric_force"),
