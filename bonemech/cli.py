@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+import numpy as np
 import warnings
 from pathlib import Path
 
@@ -98,7 +100,11 @@ def cmd_so(args) -> int:
             args.model, args.coordinates, external_loads=args.external_loads, actuators=args.actuators,
             cost=" ".join(args.cost) if args.cost else None, activation_exponent=args.activation_exponent,
             bounds=args.bounds, solver=args.solver, lowpass=args.lowpass, out=args.out or "so_results",
+            bones=args.bones, stations=args.stations, plane=args.plane,
         )
+        if run.sections is not None:
+            for i, b in enumerate(run.sections.bones):
+                con.print(f"{b}: peak bending {np.nanmax(run.sections.bending[:, i]):.1f} N m", highlight=False)
     res = run.result
     n = res.time.size
     ok = int((res.status == "optimal").sum())
@@ -110,6 +116,34 @@ def cmd_so(args) -> int:
         con.print(f"  ... and {len(bad) - 10} more non-optimal frames")
     for f in run.files:
         con.print(f"wrote {f}")
+    return 0
+
+
+def cmd_bones(args) -> int:
+    from bonemech.workflows import bone_loads_files
+
+    sl, files = bone_loads_files(args.model, args.coordinates, args.forces, actuators=args.actuators,
+                                 external_loads=args.external_loads, bones=args.bones, stations=args.stations,
+                                 lowpass=args.lowpass, out=args.out)
+    con = _console()
+    for i, b in enumerate(sl.bones):
+        con.print(f"{b}: peak bending {np.nanmax(sl.bending[:, i]):.1f} N m, peak axial "
+                  f"{np.nanmax(np.abs(sl.loads[:, i, :, 2])):.0f} N; worst dynamic inconsistency "
+                  f"{np.nanmax(np.abs(sl.inconsistency[:, i, :, :3])):.2g} N", highlight=False)
+    con.print(f"wrote {len(files)} files under {args.out}")
+    return 0
+
+
+def cmd_jr(args) -> int:
+    from bonemech.workflows import joint_reaction_files
+
+    t, jr = joint_reaction_files(args.model, args.coordinates, args.forces, actuators=args.actuators,
+                                 external_loads=args.external_loads, joints=args.joints, on=args.on,
+                                 frame=getattr(args, "in"), lowpass=args.lowpass, out=args.out)
+    con = _console()
+    for r in jr:
+        con.print(f"{r.joint} on {r.on_body} in {r.in_frame}: peak |F| {np.linalg.norm(r.force, axis=1).max():.0f} N")
+    con.print(f"wrote {args.out}")
     return 0
 
 
@@ -165,8 +199,36 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--bounds", default="rigid_flv", choices=sorted(MODES))
     so.add_argument("--solver", default="auto", help="auto, newton, cvxpy, linprog or a qpsolvers name")
     so.add_argument("--lowpass", type=float, default=None, metavar="HZ")
+    so.add_argument("--bones", nargs="+", default=None, metavar="BODY", help="bones for section loads and the bending cost")
+    so.add_argument("--stations", type=int, default=21, help="stations per bone for the bending cost")
+    so.add_argument("--plane", default="3d", choices=["3d", "sagittal", "frontal"], help="bending components of the cost")
     so.add_argument("--out", default=None, metavar="DIR")
     so.set_defaults(func=cmd_so)
+
+    bo = sub.add_parser("bones", help="section loads along bones from a forces file")
+    bo.add_argument("model")
+    bo.add_argument("coordinates")
+    bo.add_argument("--forces", required=True, metavar="FORCES.sto", help="muscle (and actuator) forces, e.g. *_StaticOptimization_force.sto")
+    bo.add_argument("--actuators", nargs="+", default=None, metavar="XML")
+    bo.add_argument("--external-loads", default=None, metavar="XML")
+    bo.add_argument("--bones", nargs="+", default=None, metavar="BODY", help="default: femur_r tibia_r femur_l tibia_l")
+    bo.add_argument("--stations", type=int, default=51)
+    bo.add_argument("--lowpass", type=float, default=None, metavar="HZ")
+    bo.add_argument("--out", default="bones_results")
+    bo.set_defaults(func=cmd_bones)
+
+    jr = sub.add_parser("jr", help="joint reaction loads (like OpenSim's JointReaction)")
+    jr.add_argument("model")
+    jr.add_argument("coordinates")
+    jr.add_argument("--forces", required=True, metavar="FORCES.sto")
+    jr.add_argument("--actuators", nargs="+", default=None, metavar="XML")
+    jr.add_argument("--external-loads", default=None, metavar="XML")
+    jr.add_argument("--joints", nargs="+", default=None)
+    jr.add_argument("--on", default="child", choices=["child", "parent"])
+    jr.add_argument("--in", default="child", choices=["child", "parent", "ground"])
+    jr.add_argument("--lowpass", type=float, default=None, metavar="HZ")
+    jr.add_argument("--out", default="joint_reactions.sto", metavar="FILE.sto")
+    jr.set_defaults(func=cmd_jr)
     return p
 
 

@@ -200,6 +200,28 @@ class StaticOptimizationRun:
     bounds: object  # bonemech.muscle.bounds.ForceBounds
     coordinates: tuple[str, ...]
     files: tuple[Path, ...] = ()
+    sections: object = None  # SectionLoads when bones were asked for
+    spec: str = ""
+
+
+def write_section_tables(sections, out: str | Path, *, figures: bool = True) -> list[Path]:
+    """``<bone>.csv`` per bone (one row per time and station) and, with
+    ``figures``, ``<bone>_profile.png`` and ``<bone>_time_course.png``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    df = sections.to_dataframe()
+    files = []
+    for bone in sections.bones:
+        f = out / f"{bone}.csv"
+        df[df["bone"] == bone].to_csv(f, index=False, float_format="%.9g")
+        files.append(f)
+    if figures:
+        from bonemech import plots
+
+        for i, bone in enumerate(sections.bones):
+            files.append(plots.save(plots.bending_profile(sections, bone), out / f"{bone}_profile.png"))
+            files.append(plots.save(plots.section_time_course(sections, bone), out / f"{bone}_time_course.png"))
+    return files
 
 
 def static_optimization(
@@ -218,6 +240,10 @@ def static_optimization(
     out: str | Path | None = None,
     name: str | None = None,
     progress: bool = True,
+    bones: Sequence[str] | None = None,
+    stations: int = 21,
+    plane: str = "3d",
+    bone_stations: int = 51,
 ) -> StaticOptimizationRun:
     """Static optimization of a trial, as OpenSim's StaticOptimization poses it.
 
@@ -228,6 +254,14 @@ def static_optimization(
     the (optionally low-passed) kinematics with the external loads. The default
     cost, sum a^p + sum e^p with p = ``activation_exponent``, is OpenSim's.
     Muscle activations are bounded below by each muscle's minimum activation.
+
+    ``bones`` (body names, e.g. femur_r tibia_r) adds section loads of the
+    solution along those bones (``bone_stations`` stations) and makes the
+    ``bending`` cost available: the least squares of their net bending moments
+    at ``stations`` stations (``plane`` "3d": both bending components;
+    "sagittal" or "frontal": one). A cost of ``bending`` alone gets the reserves
+    term (so reserves are not free) and a 1e-6 activation term (so muscles that
+    load no chosen bone are determined).
     """
     from bonemech.geometry.paths import muscle_geometry
     from bonemech.io.actuators import ActuatorSet, read_actuators
@@ -277,13 +311,55 @@ def static_optimization(
     p = activation_exponent
     spec = cost or (f"activation:p={p:g} reserves:p={p:g}" if names else f"activation:p={p:g}")
     volume = mp.max_isometric_force * mp.optimal_fiber_length
-    res = solve_static_optimization(problem, spec, solver, progress=progress, arrays={"volume": volume})
+    arrays = {"volume": volume}
+    bone_defs = None
+    if bones:
+        from bonemech.bones.definition import default_bones
+
+        bone_defs = default_bones(m, list(bones))
+    terms = spec.replace("+", " ").split()
+    if any(t.split(":")[0] == "bending" for t in terms):
+        if not bone_defs:
+            raise DataError("cost 'bending' needs the bones whose bending to minimise (bones=[...], CLI --bones)")
+        from bonemech.bones.bending import bending_terms
+
+        bt = bending_terms(m, mo.q, mo.qdot, mo.qddot, mo.time, bone_defs, stations=stations, plane=plane,
+                           external_loads=el)
+        arrays["bending_A"], arrays["bending_b"] = bt.A, bt.b
+        kinds = {t.split(":")[0] for t in terms}
+        if "reserves" not in kinds and names:
+            spec += f" reserves:p=2"
+        if kinds == {"bending"}:
+            spec += " activation:p=2,weight=1e-6"
+    res = solve_static_optimization(problem, spec, solver, progress=progress, arrays=arrays)
+    sections = None
+    if bone_defs:
+        from bonemech.bones.section_loads import section_loads
+
+        ok = res.status == "optimal"
+        T = np.where(ok[:, None], res.forces, 0.0)
+        AF = np.where(ok[:, None], res.reserve_forces, 0.0) if names else None
+        sections = section_loads(m, mo.q, mo.qdot, mo.qddot, mo.time, T, bone_defs, stations=bone_stations,
+                                 external_loads=el, actuators=aset if names else None, actuator_forces=AF)
+        # a frame without a solution has no section loads either
+        bad = ~ok
+        if bad.any():
+            import dataclasses
+
+            sections = dataclasses.replace(
+                sections,
+                loads=np.where(bad[:, None, None, None], np.nan, sections.loads),
+                proximal=np.where(bad[:, None, None, None], np.nan, sections.proximal),
+            )
     written: tuple[Path, ...] = ()
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         written = tuple(Path(f) for f in (res.write_sto(out, name or m.name) or ()))
-    return StaticOptimizationRun(result=res, problem=problem, bounds=fb, coordinates=problem.coordinate_names, files=written)
+    if sections is not None and out is not None:
+        written = written + tuple(write_section_tables(sections, out))
+    return StaticOptimizationRun(result=res, problem=problem, bounds=fb, coordinates=problem.coordinate_names,
+                                 files=written, sections=sections, spec=spec)
 
 
 def static_optimization_from_setup(setup: str | Path, *, out: str | Path | None = None, solver: str = "auto",
@@ -367,3 +443,113 @@ def muscle_report(
         labels = [f"{c}_moment" if m.coordinates[k].is_rotational else f"{c}_force" for k, c in enumerate(m.coordinate_names)]
         files.append(Path(write_storage(out / "passive_moments.sto", mo.time, labels, diag.passive_moment, name="passive_moments")))
     return MuscleReport(mo.time, m.muscle_names, m.coordinate_names, fb, diag, tuple(files))
+
+
+def _forces_from_file(m: Model, forces, aset, time: np.ndarray):
+    """Muscle tensions (F, M) and actuator forces (F, A) from an OpenSim force
+    file (e.g. ``*_StaticOptimization_force.sto``), sampled at ``time``."""
+    from bonemech.io.storage import Storage, read_storage
+
+    st = forces if isinstance(forces, Storage) else read_storage(forces)
+    src = st.path or "forces"
+    missing = [n for n in m.muscle_names if not st.has(n)]
+    if missing:
+        raise DataError(
+            f"{src}: no column for muscle(s) {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}; "
+            "the forces file must have one column per muscle of the model (as OpenSim's StaticOptimization writes)"
+        )
+    names = [a.name for a in aset.actuators if a.enabled] if aset is not None else []
+    miss_a = [n for n in names if not st.has(n)]
+    if miss_a:
+        raise DataError(f"{src}: no column for actuator(s) {', '.join(miss_a)} of the actuator set")
+    t0, t1 = st.time[0], st.time[-1]
+    if time[0] < t0 - 1e-9 or time[-1] > t1 + 1e-9:
+        raise DataError(f"{src}: forces cover {t0:.6g}-{t1:.6g} s, the coordinates {time[0]:.6g}-{time[-1]:.6g} s")
+
+    def at(cols):
+        if not cols:
+            return None
+        v = st.columns(cols)
+        return np.stack([np.interp(time, st.time, v[:, k]) for k in range(v.shape[1])], axis=1)
+
+    return at(list(m.muscle_names)), at(names)
+
+
+def _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass, time_range):
+    from bonemech.io.actuators import ActuatorSet, read_actuators
+    from bonemech.io.external_loads import read_external_loads
+    from bonemech.io.motion import read_motion
+    from bonemech.io.storage import read_storage
+
+    m = load_model(model)
+    if time_range is None:
+        fst = read_storage(forces)
+        time_range = (float(fst.time[0]), float(fst.time[-1]))
+        forces = fst
+    mo = read_motion(m, coordinates, lowpass=lowpass, time_range=time_range, method="analyze")
+    el = read_external_loads(external_loads) if external_loads is not None else None
+    files = [actuators] if isinstance(actuators, (str, Path)) else list(actuators or [])
+    aset = ActuatorSet(tuple(a for f in files for a in read_actuators(f).actuators), path=", ".join(map(str, files))) if files else None
+    T, AF = _forces_from_file(m, forces, aset, mo.time)
+    return m, mo, el, aset, T, AF
+
+
+def bone_loads_files(
+    model: str | Path | Model,
+    coordinates,
+    forces,
+    *,
+    actuators=None,
+    external_loads=None,
+    bones: Sequence[str] | None = None,
+    stations: int = 51,
+    lowpass: float | None = None,
+    time_range: tuple[float, float] | None = None,
+    out: str | Path | None = None,
+    figures: bool = True,
+):
+    """Section loads along bones from a trial and a forces file (muscle tensions
+    and actuator forces, e.g. OpenSim's or bonemech's static-optimization
+    ``_force.sto``). Writes ``<bone>.csv`` and figures into ``out``."""
+    from bonemech.bones.definition import default_bones
+    from bonemech.bones.section_loads import section_loads
+
+    m, mo, el, aset, T, AF = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass, time_range)
+    bone_defs = default_bones(m, list(bones) if bones else None)
+    sl = section_loads(m, mo.q, mo.qdot, mo.qddot, mo.time, T, bone_defs, stations=stations, external_loads=el,
+                       actuators=aset, actuator_forces=AF)
+    files = write_section_tables(sl, out, figures=figures) if out is not None else []
+    return sl, files
+
+
+def joint_reaction_files(
+    model: str | Path | Model,
+    coordinates,
+    forces,
+    *,
+    actuators=None,
+    external_loads=None,
+    joints: Sequence[str] | None = None,
+    on: str | Sequence[str] = "child",
+    frame: str | Sequence[str] = "child",
+    lowpass: float | None = None,
+    time_range: tuple[float, float] | None = None,
+    out: str | Path | None = None,
+):
+    """Joint reaction loads (OpenSim JointReaction's columns) from a trial and a forces file."""
+    from bonemech.bones.section_loads import build_context
+    from bonemech.io.storage import write_storage
+    from bonemech.mechanics.body_wrenches import BodyWrenches, muscle_body_wrenches
+    from bonemech.mechanics.joint_reactions import joint_reactions
+
+    m, mo, el, aset, T, AF = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass, time_range)
+    ctx = build_context(m, mo.q, mo.qdot, mo.qddot, mo.time, external_loads=el, actuators=aset, actuator_forces=AF)
+    w = ctx.wrenches
+    W = BodyWrenches(w.inertial, w.gravity, w.external, muscle_body_wrenches(m, ctx.lines, T), w.actuators)
+    names = list(joints) if joints else [n for n in ("hip_r", "knee_r", "ankle_r") if n in m.joint_names] or list(m.joint_names)
+    jr = joint_reactions(m, ctx.kin, W, names, on=on, frame=frame)
+    if out is not None:
+        labels = [l for r in jr for l in r.labels()]
+        data = np.concatenate([r.table() for r in jr], axis=1)
+        write_storage(out, mo.time, labels, data, name="Joint Reaction Loads")
+    return mo.time, jr

@@ -263,12 +263,17 @@ def _newton(res, lm, lm_lo, lm_hi, args, names):
     (|r| <= tol) are held; when all are, one last Newton step is taken (see
     ``_RESIDUAL_TOL``).
     """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _newton_loop(res, lm, lm_lo, lm_hi, args, names)
+
+
+def _newton_loop(res, lm, lm_lo, lm_hi, args, names):
     tol = _RESIDUAL_TOL
     width_tol = 1e-13 * res.lo
     r_prev = None
     for _ in range(_NEWTON_MAXITER):
         r, dr = res(lm, *args)
-        step = lm - r / dr if np.all(dr != 0) else _safe_step(lm, r, dr)
+        step = lm - r / dr
         pos = r > 0
         lm_lo = np.where(pos, lm, lm_lo)
         lm_hi = np.where(pos, lm_hi, lm)
@@ -290,11 +295,6 @@ def _newton(res, lm, lm_lo, lm_hi, args, names):
         f"(residual {r[worst] * res.F0[worst[-1]]:.3g} N after {_NEWTON_MAXITER} iterations); "
         "check its parameters and l_mtu"
     )
-
-
-def _safe_step(lm, r, dr):
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return lm - r / dr
 
 
 def _solve_fiber_length(params, curves, l_mtu, activation, lm_prev=None, dt=None, v_fixed=None, guess=None,
@@ -502,8 +502,6 @@ def integrate_contraction(
     return ContractionResult(t, u, a, lm, vf, ff.tendon_force, ff.passive_along_tendon)
 
 
-_PREDICTOR = 2
-
 
 def _integrate_fiber_length(res, l, a, dts, lm0, names):
     """Backward-Euler fibre lengths (n_steps, n_muscles) along l (n_steps, n_muscles)
@@ -523,7 +521,7 @@ def _integrate_fiber_length(res, l, a, dts, lm0, names):
     lm = np.empty((n_s, n_m))
     lm[0] = lm0
     for k in range(n_s - 1):  # sequential in time
-        if k >= 2 and _PREDICTOR == 2:
+        if k >= 2:
             guess = lm[k] - lm[k - 1]
             guess *= 3.0
             guess += lm[k - 2]
