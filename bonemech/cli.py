@@ -28,18 +28,26 @@ def cmd_run(args) -> int:
     from bonemech.workflows import walk_analysis
 
     con = _console()
-    with con.status("geometry and inverse dynamics of the walk..."):
-        s = walk_analysis(args.model, args.coordinates, external_loads=args.external_loads, out=args.out)
-    con.print(f"[bold]{s.model}[/bold]: {s.n_frames} frames, {s.duration:.3f} s of motion")
-    con.print(
-        "timings: load {load:.2f} s, muscle geometry {geometry:.2f} s, inverse dynamics {inverse_dynamics:.2f} s".format(**s.seconds)
-    )
-    tab = Table(title="peak generalized forces (inverse dynamics)")
-    tab.add_column("coordinate")
-    tab.add_column("peak |tau|", justify="right")
-    for lab, v in sorted(s.peak_moments.items(), key=lambda kv: -kv[1])[:10]:
-        tab.add_row(lab, f"{v:.1f} {'N' if lab.endswith('_force') else 'N m'}")
+    with con.status("geometry, inverse dynamics, static optimization and bone loads of the walk..."):
+        s = walk_analysis(args.model, args.coordinates, external_loads=args.external_loads, actuators=args.actuators,
+                          bones=args.bones, out=args.out)
+    con.print(f"[bold]{s.model}[/bold]: {s.n_frames} frames, {s.duration:.3f} s of motion; "
+              f"static optimization optimal on {s.n_optimal}/{s.n_frames} frames")
+    con.print("timings: geometry {geometry:.2f} s, inverse dynamics {inverse_dynamics:.2f} s, "
+              "static optimization + bone loads {static_optimization_and_bones:.2f} s".format(**s.seconds))
+    tab = Table(title="peak muscle forces (static optimization)")
+    tab.add_column("muscle")
+    tab.add_column("peak force (N)", justify="right")
+    for mu, v in sorted(s.peak_forces.items(), key=lambda kv: -kv[1])[: args.top]:
+        tab.add_row(mu, f"{v:.0f}")
     con.print(tab)
+    if s.peak_bending:
+        tb = Table(title="peak net bending moment per bone")
+        tb.add_column("bone")
+        tb.add_column("peak (N m)", justify="right")
+        for b, v in s.peak_bending.items():
+            tb.add_row(b, f"{v:.1f}")
+        con.print(tb)
     con.print(f"wrote {len(s.files)} files under {args.out}")
     return 0
 
@@ -158,6 +166,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("model", nargs="?", default=None, help=".osim model (default: bundled gait2392 subject01)")
     r.add_argument("coordinates", nargs="?", default=None, help="coordinates .mot/.sto")
     r.add_argument("--external-loads", default=None, help="ExternalLoads .xml")
+    r.add_argument("--actuators", nargs="+", default=None, metavar="XML", help="reserve/residual actuator ForceSet files")
+    r.add_argument("--bones", nargs="+", default=["femur_r", "tibia_r"], metavar="BODY")
+    r.add_argument("--top", type=int, default=15, help="muscles to list (default 15)")
     r.add_argument("--out", default="bonemech_results", help="output folder (default: bonemech_results)")
     r.set_defaults(func=cmd_run)
 

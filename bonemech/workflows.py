@@ -144,8 +144,10 @@ class WalkSummary:
     model: str
     n_frames: int
     duration: float
+    n_optimal: int
+    peak_forces: dict
+    peak_bending: dict
     peak_moments: dict
-    length_ranges: dict
     files: list
     seconds: dict
 
@@ -155,39 +157,53 @@ def walk_analysis(
     coordinates=None,
     *,
     external_loads: str | Path | None = None,
+    actuators=None,
+    bones: Sequence[str] = ("femur_r", "tibia_r"),
+    cost: str | None = None,
     out: str | Path = "bonemech_results",
+    progress: bool = False,
 ) -> WalkSummary:
     """The main job on a walking trial (the bundled gait2392 walk by default):
-    geometry of every muscle and inverse dynamics, written to ``out``."""
+    muscle geometry, inverse dynamics, static optimization (OpenSim's cost) and
+    the section loads along femur and tibia, with tables and figures in ``out``."""
     import time as _time
 
-    from bonemech.models import GAIT2392_COORDINATES, GAIT2392_EXTERNAL_LOADS, GAIT2392_MODEL, bundled
+    from bonemech.models import GAIT2392_ACTUATORS, GAIT2392_COORDINATES, GAIT2392_EXTERNAL_LOADS, GAIT2392_MODEL, bundled
 
     if model is None:
         model = bundled(*GAIT2392_MODEL)
         coordinates = coordinates or bundled(*GAIT2392_COORDINATES)
         external_loads = external_loads or bundled(*GAIT2392_EXTERNAL_LOADS)
+        actuators = actuators or bundled(*GAIT2392_ACTUATORS)
     if coordinates is None:
         raise DataError("walk_analysis: give the coordinates file of the trial")
+    out = Path(out)
     t0 = _time.perf_counter()
     m = load_model(model)
-    t1 = _time.perf_counter()
-    out = Path(out)
     ma = muscle_analysis(m, coordinates, out=out / "muscle_analysis")
-    t2 = _time.perf_counter()
+    t1 = _time.perf_counter()
     idr = inverse_dynamics_files(m, coordinates, external_loads=external_loads, out=out / "inverse_dynamics.sto")
+    t2 = _time.perf_counter()
+    run = static_optimization(m, coordinates, external_loads=external_loads, actuators=actuators, cost=cost,
+                              bones=[b for b in bones if b in m.body_names], out=out / "static_optimization",
+                              progress=progress)
     t3 = _time.perf_counter()
-    peaks = {lab: float(np.abs(idr.generalized_forces[:, k]).max()) for k, lab in enumerate(idr.labels)}
-    ranges = {mu: (float(ma.length[:, j].min()), float(ma.length[:, j].max())) for j, mu in enumerate(ma.muscles)}
-    files = sorted(str(p) for p in out.rglob("*.sto"))
+    res = run.result
+    peaks = {mu: float(np.nanmax(res.forces[:, j])) for j, mu in enumerate(m.muscle_names)}
+    bend = {}
+    if run.sections is not None:
+        bend = {b: float(np.nanmax(run.sections.bending[:, i])) for i, b in enumerate(run.sections.bones)}
+    files = sorted(str(p) for p in out.rglob("*") if p.is_file())
     return WalkSummary(
         model=m.name,
         n_frames=int(ma.time.size),
         duration=float(ma.time[-1] - ma.time[0]),
-        peak_moments=peaks,
-        length_ranges=ranges,
+        n_optimal=int((res.status == "optimal").sum()),
+        peak_forces=peaks,
+        peak_bending=bend,
+        peak_moments={lab: float(np.abs(idr.generalized_forces[:, k]).max()) for k, lab in enumerate(idr.labels)},
         files=files,
-        seconds={"load": t1 - t0, "geometry": t2 - t1, "inverse_dynamics": t3 - t2},
+        seconds={"geometry": t1 - t0, "inverse_dynamics": t2 - t1, "static_optimization_and_bones": t3 - t2},
     )
 
 
