@@ -240,6 +240,18 @@ def build_parser() -> argparse.ArgumentParser:
     jr.add_argument("--lowpass", type=float, default=None, metavar="HZ")
     jr.add_argument("--out", default="joint_reactions.sto", metavar="FILE.sto")
     jr.set_defaults(func=cmd_jr)
+
+    # study subcommands live with their study (each module defines register_cli(subparsers))
+    import importlib
+
+    for modname in ("bonemech.studies.collapse", "bonemech.studies.standing"):
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name != modname:
+                raise
+            continue
+        mod.register_cli(sub)
     return p
 
 

@@ -208,7 +208,7 @@ class _Residual:
             fv, dfv = g._fv_fd(vn, preps[0]) if vn is not None else (None, None)
             return fl, dfl, fpe, dfpe, ft, dft, fv, dfv
         out = [np.empty(ln.shape) for _ in range(6 if vn is None else 8)]
-        for (idx, g), prep in zip(self.groups, preps):
+        for (idx, g), prep in zip(self.groups, preps if preps is not None else [None] * len(self.groups)):
             vals = g._fl_fd(ln[..., idx]) + g._fpe_fd(ln[..., idx]) + g._ft_fd(tn[..., idx])
             if vn is not None:
                 vals = vals + g._fv_fd(vn[..., idx], prep)
