@@ -330,7 +330,7 @@ def build_context(
     :class:`~bonemech.io.external_loads.ExternalLoads`.
     """
     from bonemech.geometry.paths import muscle_force_lines, muscle_geometry
-    from bonemech.mechanics.body_wrenches import actuator_body_wrenches, inertial_wrenches
+    from bonemech.mechanics.body_wrenches import inertial_wrenches
     from bonemech.mechanics.inverse_dynamics import body_motion, external_body_loads
 
     bm, kin = body_motion(model, q, qdot, qddot)
@@ -340,36 +340,15 @@ def build_context(
     ext = external_body_loads(model, external_loads, time, kin)
     external = np.concatenate([ext.force, ext.moment], axis=-1)
     point_loads: dict = {}
-    if external_loads is not None:
-        for smp in external_loads.sample(time):
-            b = model.body_index(smp.applied_to_body)
-            def g(v, frame, pt):
-                if frame in ("ground", model.bodies[0].name, ""):
-                    return v
-                fb = model.body_index(frame)
-                out = np.einsum("fij,fj->fi", kin.R[:, fb], v)
-                return out + kin.p[:, fb] if pt else out
-            f = g(smp.force, smp.force_expressed_in_body, False)
-            P = g(smp.point, smp.point_expressed_in_body, True) if smp.specifies_point else kin.p[:, b]
-            tq = g(smp.torque, smp.force_expressed_in_body, False)
-            point_loads.setdefault(b, []).append((np.concatenate([f, np.cross(P, f) + tq], -1), P))
+    for b, W, P in ext.per_force:
+        point_loads.setdefault(int(b), []).append((W, P))
     acts = np.zeros((F, model.n_bodies, 6))
     if actuators is not None and actuator_forces is not None:
-        from bonemech.io.actuators import ActuatorSet, PointActuator, TorqueActuator
+        from bonemech.mechanics.actuators import actuator_body_loads
 
-        acts = actuator_body_wrenches(model, actuators, kin, actuator_forces)
-        enabled = [a for a in actuators.actuators if a.enabled]
-        for r, a in enumerate(enabled):
-            if isinstance(a, (PointActuator, TorqueActuator)):
-                single = ActuatorSet((a,), path=actuators.path)
-                W = actuator_body_wrenches(model, single, kin, np.asarray(actuator_forces)[:, [r]])
-                for b in np.flatnonzero(np.abs(W).sum(axis=(0, 2)) > 0):
-                    if isinstance(a, PointActuator) and b == model.body_index(a.body):
-                        pt = np.asarray(a.point, float)
-                        P = np.broadcast_to(pt, (F, 3)) if a.point_is_global else kin.R[:, b] @ pt + kin.p[:, b]
-                    else:  # a pure torque acts on the part holding the centre of mass
-                        P = bm.com[:, b]
-                    point_loads.setdefault(int(b), []).append((W[:, b], P))
+        for b, W, P in actuator_body_loads(model, actuators, kin, actuator_forces, com=bm.com):
+            acts[:, b] += W
+            point_loads.setdefault(int(b), []).append((W, P))
     geo = muscle_geometry(model, kin.q, moment_arms=False)
     lines = muscle_force_lines(model, kin.q, geometry=geo)
     wr = BodyWrenches(inertial, grav, external, np.zeros_like(inertial), acts)

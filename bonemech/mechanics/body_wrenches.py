@@ -71,33 +71,11 @@ def actuator_body_wrenches(model: Model, actuators, kin, actuator_forces: np.nda
     CoordinateActuators are generalized (mobility) forces, not body loads: they
     are left out here and enter the generalized-force balance instead.
     """
-    from bonemech.io.actuators import PointActuator, TorqueActuator
-    from bonemech.mechanics.actuators import _body
+    from bonemech.mechanics.actuators import actuator_body_loads
 
-    acts = [a for a in actuators.actuators if a.enabled]
-    F = kin.q.shape[0]
-    f = np.asarray(actuator_forces, dtype=float)
-    if f.shape != (F, len(acts)):
-        raise DataError(f"actuator forces: expected shape ({F}, {len(acts)}), found {f.shape}")
-    out = np.zeros((F, model.n_bodies, 6))
-    src = actuators.path or "actuators"
-    for r, a in enumerate(acts):
-        if isinstance(a, PointActuator):
-            b = _body(model, a.body, a, src)
-            d = np.asarray(a.direction, float)
-            d = d / np.linalg.norm(d)
-            dG = np.broadcast_to(d, (F, 3)) if a.force_is_global else kin.R[:, b] @ d
-            pt = np.asarray(a.point, float)
-            PG = np.broadcast_to(pt, (F, 3)) if a.point_is_global else kin.R[:, b] @ pt + kin.p[:, b]
-            out[:, b] += _wrench(dG * f[:, r, None], PG)
-        elif isinstance(a, TorqueActuator):
-            ba = _body(model, a.bodyA, a, src)
-            ax = np.asarray(a.axis, float)
-            ax = ax / np.linalg.norm(ax)
-            tG = (np.broadcast_to(ax, (F, 3)) if a.torque_is_global else kin.R[:, ba] @ ax) * f[:, r, None]
-            out[:, ba, 3:] += tG
-            if a.bodyB:
-                out[:, _body(model, a.bodyB, a, src), 3:] -= tG
+    out = np.zeros((kin.q.shape[0], model.n_bodies, 6))
+    for b, W, _ in actuator_body_loads(model, actuators, kin, actuator_forces):
+        out[:, b] += W
     return out
 
 

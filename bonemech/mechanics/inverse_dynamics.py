@@ -35,10 +35,12 @@ _H = 1e-5
 @dataclass(frozen=True)
 class BodyLoads:
     """External loads resolved on bodies, in ground: ``force`` (F, B, 3) N and
-    ``moment`` (F, B, 3) N m about the ground origin."""
+    ``moment`` (F, B, 3) N m about the ground origin; ``per_force`` lists each
+    force as ``(body, wrench (F, 6) about the origin, point (F, 3))`` in ground."""
 
     force: np.ndarray
     moment: np.ndarray
+    per_force: tuple = ()
 
 
 def external_body_loads(model: Model, external_loads, time: np.ndarray, kin) -> BodyLoads:
@@ -54,6 +56,7 @@ def external_body_loads(model: Model, external_loads, time: np.ndarray, kin) -> 
     if external_loads is None:
         return BodyLoads(force, moment)
     src = getattr(external_loads, "path", None) or "external loads"
+    per = []
     for s in external_loads.sample(time):
         try:
             b = model.body_index(s.applied_to_body)
@@ -81,9 +84,11 @@ def external_body_loads(model: Model, external_loads, time: np.ndarray, kin) -> 
             pnt = to_ground(s.point, s.point_expressed_in_body, True)
         else:
             pnt = kin.p[:, b]
+        m_o = t + np.cross(pnt, f)
         force[:, b] += f
-        moment[:, b] += t + np.cross(pnt, f)
-    return BodyLoads(force, moment)
+        moment[:, b] += m_o
+        per.append((b, np.concatenate([f, m_o], axis=-1), pnt))
+    return BodyLoads(force, moment, tuple(per))
 
 
 @dataclass(frozen=True)

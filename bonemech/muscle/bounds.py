@@ -46,6 +46,7 @@ import numpy as np
 from bonemech.errors import DataError
 from bonemech.muscle.activation import activation_step, check_frames_muscles, time_constants
 from bonemech.muscle.contraction import (
+    _Residual,
     _solve_fiber_length,
     check_lengths,
     equilibrium_fiber_length,
@@ -246,6 +247,7 @@ class ReachableBounds:
         self.tau_act, self.tau_deact = time_constants(params, tau_act, tau_deact)
         self.form = activation_form
         self.a_min = np.asarray(params.minimum_activation, float)
+        self._res = _Residual(params, self.curves)  # solver constants, built once
 
     def _dt(self, k):
         return self.time[1] - self.time[0] if k == 0 else self.time[k] - self.time[k - 1]
@@ -254,14 +256,14 @@ class ReachableBounds:
         """Isometric equilibrium at frame 0 with ``activation`` (default minimum)."""
         a = self.a_min.copy() if activation is None else np.broadcast_to(
             np.asarray(activation, float), (self.params.n_muscles,)).copy()
-        lm = _solve_fiber_length(self.params, self.curves, self.l_mtu[0], a)
+        lm = _solve_fiber_length(self.params, self.curves, self.l_mtu[0], a, _res=self._res)
         return MuscleState(a, lm)
 
     def _step(self, k, state, u):
         a1 = activation_step(state.activation, u, self._dt(k), self.tau_act, self.tau_deact, self.form,
                              self.a_min)
         lm1 = _solve_fiber_length(self.params, self.curves, self.l_mtu[k], a1, lm_prev=state.fiber_length,
-                                  dt=self._dt(k), guess=state.fiber_length)
+                                  dt=self._dt(k), guess=state.fiber_length, _res=self._res)
         ft = fiber_forces(self.params, self.curves, lm1, a1, None, self.l_mtu[k]).tendon_force
         return a1, lm1, ft
 
@@ -281,12 +283,13 @@ class ReachableBounds:
             self._p2 = self.params.subset(np.r_[np.arange(n), np.arange(n)])
             self._c2 = _stack_curves(self.curves, self._p2)
             self._ta2, self._td2 = np.r_[self.tau_act, self.tau_act], np.r_[self.tau_deact, self.tau_deact]
+            self._res2 = _Residual(self._p2, self._c2)
         p2, c2 = self._p2, self._c2
         a1 = activation_step(st2.activation, u, self._dt(k), self._ta2, self._td2, self.form,
                              np.r_[self.a_min, self.a_min])
         l2 = np.r_[self.l_mtu[k], self.l_mtu[k]]
         lm1 = _solve_fiber_length(p2, c2, l2, a1, lm_prev=st2.fiber_length, dt=self._dt(k),
-                                  guess=st2.fiber_length)
+                                  guess=st2.fiber_length, _res=self._res2)
         return a1, lm1, fiber_forces(p2, c2, lm1, a1, None, l2).tendon_force
 
     def advance(self, k: int, state: MuscleState, force) -> MuscleState:

@@ -20,7 +20,15 @@ which is singular at a = 0 or f_L = 0 -- exactly where Munih & Kralj's u = 0
 bound lives -- and it stays stable however stiff the tendon (the step is
 L-stable; a stiff tendon only makes the equation steeper). Tendon force as the
 state (De Groote et al. 2016, explicit form) needs that inversion. Each step is
-solved by a vectorised, bracketed Newton iteration over all muscles.
+solved by a vectorised, bracketed Newton iteration over all muscles, started
+from the quadratic extrapolation of the previous steps' fibre lengths and
+stopped when every force residual is below 1e-9 F_max (then one more Newton
+step, so the typical error is ~1e-13 F_max). The curves are evaluated through
+per-family value-and-derivative kernels (``CurveSet._kernels``), and all work
+that does not depend on the fibre state (brackets, activation-dependent
+force-velocity constants, 1/dt) is done for all frames before the time loop:
+about 3 residual evaluations a step on a gait-like 1 kHz trajectory
+(benchmarks/bench_muscle_integration.py).
 """
 
 from __future__ import annotations
@@ -500,7 +508,6 @@ def integrate_contraction(
     vf = _backward_diff(lm, t)
     ff = fiber_forces(params, curves, lm, a, None, l)
     return ContractionResult(t, u, a, lm, vf, ff.tendon_force, ff.passive_along_tendon)
-
 
 
 def _integrate_fiber_length(res, l, a, dts, lm0, names):

@@ -88,3 +88,63 @@ def test_contraction_shape_errors():
         integrate_contraction(p, np.full((3, 2), 0.3), np.arange(3.0), np.zeros((3, 5)))
     with pytest.raises(DataError, match="time must be finite and strictly increasing"):
         integrate_contraction(p, np.full((3, 2), 0.3), np.array([0.0, 0.0, 1.0]), 0.5)
+
+
+# ------------------------------------------------- fast paths of the integrator
+@pytest.mark.parametrize("family", ["thelen2003", "millard2012", "degroote2016"])
+def test_fused_curve_kernels_equal_the_public_curves(family):
+    """The integrator's internal value-and-derivative kernels reproduce CurveSet's methods."""
+    p = tiny_params(4)
+    c = curves_for(p, family)
+    ((idx, impl),) = c._kernels()
+    assert idx is None
+    rng = np.random.default_rng(3)
+    ln, lt = rng.uniform(0.2, 2.0, (60, 4)), rng.uniform(0.95, 1.1, (60, 4))
+    v, a = rng.uniform(-1.5, 1.5, (60, 4)), rng.uniform(0.0, 1.0, (60, 4))
+    v[0], lt[1], ln[2] = 0.0, 1.0, 1.0  # the kinks
+    v[3] = -(0.25 + 0.75 * a[3])  # Thelen's shortening limit
+    for kernel, x, public in ((impl._fl_fd, ln, c.active_force_length), (impl._fpe_fd, ln, c.passive_force_length),
+                              (impl._ft_fd, lt, c.tendon_force_length)):
+        f, df = kernel(x)
+        np.testing.assert_allclose(f, public(x), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(df, public(x, 1), rtol=1e-13, atol=1e-15)
+    f, df = impl._fv_fd(v, impl._fv_prep(a))
+    np.testing.assert_allclose(f, c.force_velocity(v, 0, a), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(df, c.force_velocity(v, 1, a), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("family", [None, ["thelen2003", "millard2012", "degroote2016"]])
+def test_integration_equals_a_brentq_backward_euler_reference(family):
+    """Each backward-Euler step solved independently by scipy's brentq on the public curves:
+    the vectorised Newton (predictor, per-family kernels, stopping at 1e-9 F_max plus a last
+    Newton step) agrees to 1e-9 F_max, for one family and for mixed families."""
+    from scipy.optimize import brentq
+
+    p = tiny_params(3)
+    c = curves_for(p, family)
+    t = np.arange(0.0, 0.25, 0.005)
+    l = _traj(p, t)
+    u = np.where(t < 0.1, 1.0, 0.1)[:, None] * np.ones((1, 3))
+    res = integrate_contraction(p, l, t, u, curves=c)
+    F0, lo, ls = p.max_isometric_force, p.optimal_fiber_length, p.tendon_slack_length
+    h = lo * np.sin(p.pennation_angle_at_optimal)
+    vmax_lo = p.max_contraction_velocity * lo
+    lm = res.fiber_length[0].copy()
+    ref = np.empty_like(res.fiber_length)
+    ref[0] = lm
+    one = lambda f, x, i: f(np.where(np.arange(3) == i, x, 1.0))[i]  # one muscle of a CurveSet call
+
+    for k in range(1, t.size):
+        dt, a = t[k] - t[k - 1], res.activation[k]
+        for i in range(3):
+            def r(x):
+                xx = np.sqrt(x * x - h[i] ** 2)
+                fv = c.force_velocity(np.where(np.arange(3) == i, (x - lm[i]) / (dt * vmax_lo[i]), 0.0), 0, a)[i]
+                fm = a[i] * one(c.active_force_length, x / lo[i], i) * fv + one(c.passive_force_length, x / lo[i], i)
+                return one(c.tendon_force_length, (l[k, i] - xx) / ls[i], i) - fm * xx / x
+            hi = np.sqrt(h[i] ** 2 + (l[k, i] - ls[i]) ** 2) * (1 + 1e-12)
+            lm[i] = brentq(r, h[i] * (1 + 1e-9), hi, xtol=1e-15, rtol=1e-15)
+        ref[k] = lm
+    ft_ref = fiber_forces(p, c, ref, res.activation, None, l).tendon_force
+    assert np.max(np.abs(res.tendon_force - ft_ref) / F0) < 1e-9  # measured ~1e-13
+    np.testing.assert_allclose(res.fiber_length, ref, rtol=0, atol=1e-11)
