@@ -10,7 +10,9 @@ F frames, M muscles, C coordinates, P path points of all muscles together
   dimensionless for translational ones), OpenSim's sign. For a coordinate that
   drives others through a CoordinateCouplerConstraint, the moment arm is the
   total derivative (the dependent coordinates move with it), as OpenSim's
-  MomentArmSolver reports it; dependent coordinates get their partial one.
+  MomentArmSolver reports it; a dependent coordinate gets the derivative along
+  the constraint, (dL/dq_ind) / (dq_dep/dq_ind), which is what OpenSim reports
+  for it (its partial one where the coupling slope vanishes).
 
 A path's length is the sum of the distances between consecutive *active*
 points: ConditionalPathPoints are active while their coordinate lies within
@@ -316,7 +318,12 @@ def muscle_geometry(
                 T = coupling_matrix(model, kin.q)  # (F, C, C): dq_full/dq_i
                 r_total = np.einsum("fmc,fci->fmi", r_part, T)
                 for c in model.couplers:
-                    r_total[:, :, c.dependent] = r_part[:, :, c.dependent]
+                    # along the constraint, as OpenSim reports it: dL/dq_dep = (dL/dq_ind) / (dq_dep/dq_ind)
+                    slope = T[:, c.dependent, c.independent]
+                    ok = np.abs(slope) > 1e-12
+                    r_total[:, :, c.dependent] = np.where(
+                        ok[:, None], r_total[:, :, c.independent] / np.where(ok, slope, 1.0)[:, None],
+                        r_part[:, :, c.dependent])
             else:
                 r_total = r_part
     return MuscleGeometry(length=length, speed=speed, moment_arms=r_total, points=pts, kinematics=kin)

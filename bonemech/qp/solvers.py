@@ -130,7 +130,7 @@ def separable_form(terms, n_frames: int, n_unknowns: int):
     return coef, shift, p
 
 
-# --- the structure-exploiting Newton path ------------------------------------------------------
+# --- the structure-exploiting path for separable costs -----------------------------------------
 def _primal(y, coef, shift, p, lo, hi):
     """x(y) = clip(g(y)) and dx/dy (0 where clipped); all (F, N)."""
     cp_ = coef * p
@@ -152,8 +152,368 @@ def _dual(x, lam, coef, shift, p, B, c):
     return f + np.einsum("kc,kc->k", lam, c - np.einsum("kcn,kn->kc", B, x))
 
 
-def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_iter=60):
+def _mv(A, v):
+    """Batched matrix-vector product (F, m, n) @ (F, n) -> (F, m)."""
+    return (A @ v[..., None])[..., 0]
+
+
+def _components(B):
+    """Blocks of the union sparsity pattern of ``B`` (F, C, N) over frames.
+
+    Returns ``(blocks, lonely)``: a list of ``(rows, cols)`` index arrays whose rows share no
+    unknown with another block's, and the unknowns that appear in no row.
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    C, N = B.shape[1:]
+    pat = (B != 0).any(axis=0)
+    r, k = np.nonzero(pat)
+    g = sp.coo_matrix((np.ones(r.size), (r, C + k)), shape=(C + N, C + N))
+    _, label = connected_components(g, directed=False)
+    blocks = []
+    for lab in np.unique(label[:C]):
+        rows = np.flatnonzero(label[:C] == lab)
+        cols = np.flatnonzero(label[C:] == lab)
+        blocks.append((rows, cols))
+    lonely = np.flatnonzero(~pat.any(axis=0))
+    return blocks, lonely
+
+
+class _Gram:
+    """``B diag(D) B^T`` for stacks of frames, using the union sparsity pattern of ``B`` when that
+    is sparse enough (muscles cross few coordinates), else a batched matmul."""
+
+    def __init__(self, B, Bt):
+        F, C, N = B.shape
+        self.B, self.Bt, self.C = B, Bt, C
+        pat = (B != 0).any(axis=0)
+        a, b, i = [], [], []
+        for j in range(N):
+            rows = np.flatnonzero(pat[:, j])
+            for u in range(rows.size):
+                a.extend(rows[u:])
+                b.extend([rows[u]] * (rows.size - u))
+                i.extend([j] * (rows.size - u))
+        a, b, i = (np.asarray(v, dtype=np.intp) for v in (a, b, i))
+        self.sparse = 4 * a.size < C * C * N
+        if self.sparse:
+            self.i = i
+            self.Q = B[:, a, i] * B[:, b, i]  # (F, T)
+            off = a != b
+            rows = np.concatenate([np.arange(a.size), np.flatnonzero(off)])
+            cols = np.concatenate([a * C + b, (b * C + a)[off]])
+            self.S = sp.csr_matrix((np.ones(rows.size), (cols, rows)), shape=(C * C, a.size))
+
+    def __call__(self, D, frames):
+        if self.sparse:
+            X = self.Q[frames] * D[:, self.i]
+            return np.ascontiguousarray((self.S @ X.T).T).reshape(-1, self.C, self.C)
+        return (self.B[frames] * D[:, None, :]) @ self.Bt[frames]
+
+
+def _regularize(J, rowfull, rel=1e-12):
+    """``J + rel * diag(rowfull)`` in place, and 1 on the diagonal of rows without any unknown, so
+    that J is invertible when all unknowns of a constraint sit on their bounds."""
+    C = J.shape[1]
+    ar = np.arange(C)
+    J[:, ar, ar] += np.where(rowfull > 0, rel * rowfull, 1.0)
+    return J
+
+
+def _exact_step(y, s, w2, sh, lo, hi, dr, dc):
+    """Exact maximiser ``t > 0`` of the concave, piecewise-quadratic dual of a p = 2 problem along
+    ``lambda + t d``, with ``y = B^T lambda``, ``s = B^T d`` (n, N), ``w2 = 2 coef``, ``dr = d . r(0)``
+    and ``dc = d . c`` (n,). ``phi'(t) = d . c - sum_i s_i x_i(t)`` is piecewise linear and decreasing,
+    with breakpoints where an unknown enters or leaves its bounds; frames without a breakpoint in
+    (0, 1] take the Newton step t = 1."""
+    n, N = y.shape
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ta = (w2 * (lo + sh) - y) / s
+        tb = (w2 * (hi + sh) - y) / s
+    pos = s > 0
+    t_in = np.where(pos, ta, tb)   # the unknown becomes free (moving off a bound) ...
+    t_out = np.where(pos, tb, ta)  # ... and reaches the other bound
+    zero = (s == 0) | np.isnan(t_in) | np.isnan(t_out)
+    t_in[zero] = np.inf
+    t_out[zero] = np.inf
+    t = np.ones(n)
+    near = (((t_in > 0) & (t_in <= 1)) | ((t_out > 0) & (t_out <= 1))).any(axis=1)
+    k = np.flatnonzero(near)
+    if k.size == 0:
+        return t
+    t_in, t_out, g = t_in[k], t_out[k], (s[k] * s[k]) / w2[k]
+    free0 = (t_in <= 0) & (t_out > 0)
+    slope0 = -np.where(free0, g, 0.0).sum(axis=1)
+    T = np.concatenate([t_in, t_out], axis=1)
+    dS = np.concatenate([-g, g], axis=1)
+    T = np.where(T > 0, T, np.inf)
+    o = np.argsort(T, axis=1)
+    T = np.take_along_axis(T, o, axis=1)
+    dS = np.take_along_axis(dS, o, axis=1)
+    fin = np.isfinite(T)
+    start = np.concatenate([np.zeros((k.size, 1)), np.where(fin, T, 0.0)], axis=1)  # interval starts
+    slope = slope0[:, None] + np.concatenate([np.zeros((k.size, 1)), np.cumsum(dS, axis=1)], axis=1)
+    length = np.where(fin, start[:, 1:] - start[:, :-1], 0.0)
+    val = dr[k, None] + np.concatenate([np.zeros((k.size, 1)), np.cumsum(slope[:, :-1] * length, axis=1)],
+                                       axis=1)  # phi' at each interval start
+    # phi' at each interval end; the last interval (and intervals after the last event) never end
+    end = np.concatenate([np.where(fin, val[:, 1:], -np.inf), np.full((k.size, 1), -np.inf)], axis=1)
+    j = np.argmax(end <= 0, axis=1)
+    r = np.arange(k.size)
+    v, sl, t0 = val[r, j], slope[r, j], start[r, j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tk = t0 + np.where(sl < 0, np.maximum(v, 0.0) / -sl, np.inf)
+    # an unbounded dual (an infeasible frame): take the Newton step and let the iteration limit act
+    t[k] = np.where(np.isfinite(tk) & (tk > 0), tk, 1.0)
+    return t
+
+
+def _ssn_quadratic(B, Bt, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames, lam, max_iter):
+    """Semismooth Newton with exact line search on the dual of a p = 2 block, for ``frames``.
+
+    ``x(lambda) = clip(B^T lambda / (2 coef) - shift, lo, hi)`` is piecewise linear, so the Newton
+    matrix ``B D B^T`` (``D`` = free indicator / (2 coef)) is exact on the current active set and
+    the iteration stops after the active set settles, typically in 1-3 steps from a neighbouring
+    frame's multipliers. Returns ``(x, lam, converged, iterations)`` for ``frames``.
+    """
+    n, N = frames.size, B.shape[2]
+    lam = np.array(lam, dtype=float, copy=True)
+    x = np.empty((n, N))
+    conv = np.zeros(n, dtype=bool)
+    act = np.arange(n)
+    Y = _mv(Bt[frames], lam)
+    it = 0
+    for it in range(1, max_iter + 1):
+        fa = frames[act]
+        y = Y[act]
+        xu = y / w2[fa] - sh[fa]
+        xa = np.clip(xu, lo, hi)
+        r = c[fa] - _mv(B[fa], xa)
+        ok = np.abs(r).max(axis=1) <= tol_abs[fa]
+        x[act] = xa
+        conv[act[ok]] = True
+        keep = ~ok
+        act, fa, y, xu, r = act[keep], fa[keep], y[keep], xu[keep], r[keep]
+        if act.size == 0:
+            break
+        D = ((xu > lo) & (xu < hi)) / w2[fa]
+        J = _regularize(gram(D, fa), rowfull[fa])
+        d = np.linalg.solve(J, r[..., None])[..., 0]
+        s = _mv(Bt[fa], d)
+        t = _exact_step(y, s, w2[fa], sh[fa], lo, hi, np.einsum("kc,kc->k", d, r),
+                        np.einsum("kc,kc->k", d, c[fa]))
+        lam[act] += t[:, None] * d
+        Y[act] = y + t[:, None] * s
+    return x, lam, conv, it
+
+
+def _interpolate_multipliers(lam, known, new):
+    """Linear interpolation in frame index of ``lam[known]`` (known sorted) at frames ``new``."""
+    pos = np.clip(np.searchsorted(known, new), 1, known.size - 1) if known.size > 1 else None
+    if pos is None:
+        return np.repeat(lam[known], new.size, axis=0)
+    left, right = known[pos - 1], known[pos]
+    wgt = np.clip((new - left) / (right - left), 0.0, 1.0)[:, None]
+    return (1 - wgt) * lam[left] + wgt * lam[right]
+
+
+def _unbounded_multipliers(B, c, w2, sh, gram, rowfull, frames):
+    """Multipliers of the p = 2 problem without bounds: ``(B W B^T) lambda = c + B shift``, W = 1/(2 coef)."""
+    J = _regularize(gram(1.0 / w2[frames], frames), rowfull[frames])
+    return np.linalg.solve(J, (c[frames] + _mv(B[frames], sh[frames]))[..., None])[..., 0]
+
+
+def _quadratic_block(B, Bt, c, w2, sh, lo, hi, tol_abs, lam0, max_iter, coarse=16):
+    """All frames of a p = 2 block, coarse-to-fine in time: solve every 2^L-th frame from the
+    unbounded multipliers, then the frames halfway between from the interpolated multipliers of
+    their solved neighbours, halving the stride down to 1. Neighbouring frames of a trial share
+    most of their active set, so most frames need one Newton step (and one check)."""
+    F, C, N = B.shape
+    gram = _Gram(B, Bt)
+    rowfull = np.einsum("kcn,kn->kc", B * B, 1.0 / w2)
+    lam = np.zeros((F, C))
+    x = np.empty((F, N))
+    conv = np.zeros(F, dtype=bool)
+    iters = 0
+
+    def run(frames, lam_start):
+        nonlocal iters
+        xs, ls, cs, it = _ssn_quadratic(B, Bt, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames,
+                                        lam_start, max_iter)
+        x[frames], lam[frames], conv[frames] = xs, ls, cs
+        iters = max(iters, it)
+
+    if lam0 is not None:
+        run(np.arange(F), lam0)
+        return x, lam, conv, iters
+    stride = 1
+    while F // (2 * stride) >= coarse:
+        stride *= 2
+    frames = np.unique(np.r_[np.arange(0, F, stride), F - 1])
+    run(frames, _unbounded_multipliers(B, c, w2, sh, gram, rowfull, frames))
+    done = np.zeros(F, dtype=bool)
+    done[frames] = True
+    while stride > 1:
+        stride //= 2
+        new = np.arange(0, F, stride)
+        new = new[~done[new]]
+        known = np.flatnonzero(done & conv)
+        if known.size:
+            start = _interpolate_multipliers(lam, known, new)
+        else:
+            start = _unbounded_multipliers(B, c, w2, sh, gram, rowfull, new)
+        run(new, start)
+        done[new] = True
+    bad = np.flatnonzero(~conv)
+    if bad.size and bad.size < F:
+        # frames whose neighbours misled them: once more from the unbounded multipliers
+        run(bad, _unbounded_multipliers(B, c, w2, sh, gram, rowfull, bad))
+    return x, lam, conv, iters
+
+
+def _power_derivatives(x, coef, shift, p):
+    u = x + shift
+    au = np.abs(u)
+    g = coef * p * au ** (p - 1.0) * np.sign(u)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        H = coef * p * (p - 1.0) * au ** (p - 2.0)
+    return g, np.where(np.isfinite(H), H, 1e300)
+
+
+_DEBUG = False
+
+
+def _ipm_block(B, Bt, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-13, max_iter=200):
+    """Primal-dual interior point (Mehrotra predictor-corrector) on a separable block, vectorised
+    over ``frames``; each iteration factors one ``C x C`` matrix ``B Sigma^-1 B^T`` per frame.
+
+    Robust where the dual Newton map is badly scaled (p = 10: ``x(y) ~ y^(1/9)``). Stops when
+    ``max|B x - c| <= tol_abs``, the stationarity residual is below 1e-10 of the gradient scale and
+    the duality gap is below ``gap_tol`` of the cost. Returns ``(x, lam, converged, iterations)``.
+    """
+    n, N, C = frames.size, B.shape[2], B.shape[1]
+    Bf, Btf, cf = B[frames], Bt[frames], c[frames]
+    cof, shf = coef[frames], shift[frames]
+    gram = _Gram(Bf, Btf)
+    every = np.arange(n)
+    flo, fhi = np.isfinite(lo), np.isfinite(hi)
+    lo_, hi_ = np.where(flo, lo, 0.0), np.where(fhi, hi, 0.0)
+    rowfull = np.einsum("kcn,kn->kc", Bf * Bf, 1.0 / cof)
+    # start: the unbounded p = 2 least-cost point, pushed into the box
+    w2 = 2.0 * cof
+    lam = _unbounded_multipliers(Bf, cf, w2, shf, gram, rowfull, every)
+    x = _mv(Btf, lam) / w2 - shf
+    width = np.where(flo & fhi, hi_ - lo_, np.inf)
+    margin = np.where(np.isfinite(width), 0.1 * width, 0.1 * np.maximum(1.0, np.abs(np.where(flo, lo_, hi_))))
+    x = np.clip(x, np.where(flo, lo_ + margin, -np.inf), np.where(fhi, hi_ - margin, np.inf))
+    g, _ = _power_derivatives(x, cof, shf, p)
+    z0 = np.maximum(np.abs(g).mean(axis=1, keepdims=True), 1e-300)
+    zl = np.where(flo, z0, 0.0)
+    zu = np.where(fhi, z0, 0.0)
+    lam = np.linalg.solve(_regularize(gram(np.ones((n, N)), every), rowfull), _mv(Bf, g - zl + zu)[..., None])[..., 0]
+    n_bounds = max(1, int(flo.sum() + fhi.sum()))
+    conv = np.zeros(n, dtype=bool)
+    act = every
+    it = 0
+    for it in range(1, max_iter + 1):
+        xa, la, zla, zua = x[act], lam[act], zl[act], zu[act]
+        g, H = _power_derivatives(xa, cof[act], shf[act], p)
+        y = _mv(Btf[act], la)
+        rd = g - y - zla + zua
+        rp = cf[act] - _mv(Bf[act], xa)
+        sl = np.where(flo, xa - lo_, 1.0)
+        su = np.where(fhi, hi_ - xa, 1.0)
+        gap = (sl * zla + su * zua).sum(axis=1)
+        fval = np.sum(cof[act] * np.abs(xa + shf[act]) ** p, axis=1)
+        dscale = np.maximum(np.abs(g).max(axis=1), np.abs(y).max(axis=1))
+        ok = ((np.abs(rp).max(axis=1) <= tol_abs[frames[act]])
+              & (np.abs(rd).max(axis=1) <= 1e-10 * np.maximum(dscale, 1e-300))
+              & (gap <= gap_tol * np.maximum(fval, 1e-300)))
+        conv[act[ok]] = True
+        keep = ~ok
+        act = act[keep]
+        if act.size == 0:
+            break
+        xa, la, zla, zua, g, H, y, rd, rp, sl, su, gap = (v[keep] for v in (xa, la, zla, zua, g, H, y, rd,
+                                                                              rp, sl, su, gap))
+        mu = (gap / n_bounds)[:, None]
+        Sig = H + np.where(flo, zla / sl, 0.0) + np.where(fhi, zua / su, 0.0)
+        Sig = np.maximum(Sig, 1e-14 * Sig.max(axis=1, keepdims=True) + 1e-300)
+        Si = 1.0 / Sig
+        J = _regularize(gram(Si, act), np.einsum("kcn,kn->kc", Bf[act] ** 2, Si))
+        Jinv = np.linalg.inv(J)
+        Ba, Bta = Bf[act], Btf[act]
+
+        def direction(vl, vu):
+            rx = -rd + np.where(flo, vl / sl - zla, 0.0) - np.where(fhi, vu / su - zua, 0.0)
+            dl = _mv(Jinv, rp - _mv(Ba, Si * rx))
+            dx = Si * (rx + _mv(Bta, dl))
+            dzl = np.where(flo, (vl - sl * zla - zla * dx) / sl, 0.0)
+            dzu = np.where(fhi, (vu - su * zua + zua * dx) / su, 0.0)
+            return dx, dl, dzl, dzu
+
+        def max_step(dx, dzl, dzu):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratios = np.concatenate([np.where(flo & (dx < 0), -sl / dx, np.inf),
+                                         np.where(fhi & (dx > 0), su / dx, np.inf),
+                                         np.where(dzl < 0, -zla / dzl, np.inf),
+                                         np.where(dzu < 0, -zua / dzu, np.inf)], axis=1)
+            return np.minimum(1.0, ratios.min(axis=1))
+
+        zero = np.zeros_like(xa)
+        dx, dl, dzl, dzu = direction(zero, zero)
+        aa = max_step(dx, dzl, dzu)[:, None]
+        gap_aff = ((sl + aa * dx) * (zla + aa * dzl) * flo + (su - aa * dx) * (zua + aa * dzu) * fhi).sum(axis=1)
+        sigma = np.clip(gap_aff / np.maximum(gap, 1e-300), 0.0, 1.0)[:, None] ** 3
+        dx, dl, dzl, dzu = direction(sigma * mu - dx * dzl, sigma * mu + dx * dzu)
+        alpha = np.minimum(1.0, 0.995 * max_step(dx, dzl, dzu))
+        # for p > 2 the curvature grows fast away from the minimum of a term without a bound on
+        # that side: let |x + shift| at most triple in one step there
+        grow = (p > 2) & np.where(dx > 0, ~fhi, ~flo)
+        if grow.any():
+            u = np.abs(xa + shf[act])
+            umin = 1e-3 * np.maximum(1.0, u.max(axis=1, keepdims=True))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lim = np.where(grow & (dx != 0), 2.0 * np.maximum(u, umin) / np.abs(dx), np.inf)
+            alpha = np.minimum(alpha, lim.min(axis=1))
+        a_ = alpha[:, None]
+        if _DEBUG:
+            print(it, act.size, 'alpha', alpha[:3], 'gap', gap[:3], 'rp', np.abs(rp).max(1)[:3], 'rd', np.abs(rd).max(1)[:3], 'minsl', sl.min(1)[:3], 'sig', sigma[:3,0])
+        x[act] = xa + a_ * dx
+        lam[act] = la + a_ * dl
+        zl[act] = np.where(flo, zla + a_ * dzl, 0.0)
+        zu[act] = np.where(fhi, zua + a_ * dzu, 0.0)
+    return np.clip(x, lo, hi), lam, conv, it
+
+
+def _square_block(B, c, coef, shift, p, lo, hi, tol_abs):
+    """A block with as many unknowns as rows (e.g. pelvis residual actuators that no muscle
+    crosses): the equalities alone fix ``x``. Returns ``(x, lam, converged)``; frames whose unique
+    solution leaves the bounds are not converged (infeasible)."""
+    try:
+        x = np.linalg.solve(B, c[..., None])[..., 0]
+        xc = np.clip(x, lo, hi)
+        g, _ = _power_derivatives(xc, coef, shift, p)
+        lam = np.linalg.solve(np.swapaxes(B, 1, 2), g[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return None
+    ok = np.isfinite(xc).all(axis=1) & (np.abs(c - _mv(B, xc)).max(axis=1) <= tol_abs)
+    return np.where(ok[:, None], xc, 0.0), np.where(ok[:, None], lam, 0.0), ok
+
+
+def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_iter=60, method="auto"):
     """Solve ``min sum_i c_i |x_i + d_i|^p_i  s.t.  B x = c, lo <= x <= hi`` for all frames at once.
+
+    The unknowns and rows first split into independent blocks of the union sparsity pattern of
+    ``B`` (in OpenSim models the pelvis residual actuators form a block that no muscle enters):
+    a square block is solved directly, unknowns in no row sit at their own minimum, and each other
+    block goes to
+
+    - ``p = 2`` everywhere: semismooth Newton on the dual with exact line search, frames taken
+      coarse-to-fine in time so that each starts from its solved neighbours' multipliers (exact:
+      the answer satisfies the KKT conditions to round-off on the final active set);
+    - otherwise (or for ``p = 2`` frames that Newton did not finish): a primal-dual interior point
+      method vectorised over frames, stopped at a relative duality gap of 1e-13.
 
     Parameters
     ----------
@@ -166,9 +526,12 @@ def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_i
     lo, hi : ndarray, shape (N,)
         Bounds (may be infinite).
     lam0 : ndarray, shape (F, C), optional
-        Starting multipliers (warm start); default from the unbounded quadratic estimate.
+        Starting multipliers for the p = 2 Newton iteration (warm start); default coarse-to-fine.
     tol : float
         Convergence when ``max|B x - c| <= tol * max(1, max|c|)`` per frame.
+    method : {"auto", "newton", "ipm"}
+        Force the p = 2 Newton iteration (``"newton"``, quadratic blocks only) or the interior point
+        method (``"ipm"``); ``"auto"`` picks by block as above.
 
     Returns
     -------
@@ -178,59 +541,56 @@ def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_i
         Equality multipliers (``f'(x) = B^T lambda`` on free unknowns).
     converged : ndarray of bool (F,)
     iterations : int
+        The largest iteration count of any block.
     """
+    B = np.asarray(B, dtype=float)
+    c = np.asarray(c, dtype=float)
     F, C, N = B.shape
-    scale = np.maximum(1.0, np.abs(c).max(axis=1))
-    Bt = np.swapaxes(B, 1, 2)
-    eye = np.eye(C)
-    if lam0 is None:
-        # exact for p = 2 when no bound is active: lambda = (B W B^T)^-1 (c + B d), W = 1/(2 coef)
-        W = 1.0 / (2.0 * coef)
-        J = (B * W[:, None, :]) @ Bt + 1e-12 * eye
-        lam = np.linalg.solve(J, (c + np.einsum("kcn,kn->kc", B, shift))[..., None])[..., 0]
-    else:
-        lam = np.array(lam0, dtype=float, copy=True)
-    lo = np.broadcast_to(lo, (F, N))
-    hi = np.broadcast_to(hi, (F, N))
-    x, D = _primal(np.einsum("knc,kc->kn", Bt, lam), coef, shift, p, lo, hi)
-    r = c - np.einsum("kcn,kn->kc", B, x)
-    d = _dual(x, lam, coef, shift, p, B, c)
-    converged = np.abs(r).max(axis=1) <= tol * scale
-    it = 0
-    for it in range(1, max_iter + 1):
-        act = np.flatnonzero(~converged)
-        if act.size == 0:
-            break
-        Ba, Bta = B[act], Bt[act]
-        J = (Ba * D[act][:, None, :]) @ Bta
-        # Levenberg term keeps J invertible when most unknowns sit on their bounds
-        mu = 1e-10 * np.trace(J, axis1=1, axis2=2)[:, None, None] / C + 1e-14
-        step = np.linalg.solve(J + mu * eye, r[act][..., None])[..., 0]
-        slope = np.einsum("kc,kc->k", r[act], step)
-        t = np.ones(act.size)
-        pending = np.ones(act.size, dtype=bool)
-        lam_new = lam[act].copy()
-        x_new, D_new, r_new, d_new = x[act].copy(), D[act].copy(), r[act].copy(), d[act].copy()
-        for _ in range(40):
-            idx = np.flatnonzero(pending)
-            if idx.size == 0:
-                break
-            sub = act[idx]
-            lt = lam[sub] + t[idx, None] * step[idx]
-            xt, Dt = _primal(np.einsum("knc,kc->kn", Bt[sub], lt), coef[sub], shift[sub], p, lo[sub], hi[sub])
-            dt = _dual(xt, lt, coef[sub], shift[sub], p, B[sub], c[sub])
-            rt = c[sub] - np.einsum("kcn,kn->kc", B[sub], xt)
-            # accept on Armijo ascent of the dual, or when the residual is already at tolerance
-            ok = (dt >= d[sub] + 1e-4 * t[idx] * slope[idx] - 1e-15 * np.abs(d[sub])) | (
-                np.abs(rt).max(axis=1) <= tol * scale[sub])
-            acc = idx[ok]
-            lam_new[acc], x_new[acc], D_new[acc] = lt[ok], xt[ok], Dt[ok]
-            r_new[acc], d_new[acc] = rt[ok], dt[ok]
-            pending[acc] = False
-            t[idx[~ok]] *= 0.5
-        lam[act], x[act], D[act], r[act], d[act] = lam_new, x_new, D_new, r_new, d_new
-        converged[act] = np.abs(r_new).max(axis=1) <= tol * scale[act]
-    return x, lam, converged, it
+    p = np.broadcast_to(np.asarray(p, dtype=float), (N,))
+    lo = np.broadcast_to(np.asarray(lo, dtype=float), (N,))
+    hi = np.broadcast_to(np.asarray(hi, dtype=float), (N,))
+    coef = np.broadcast_to(coef, (F, N))
+    shift = np.broadcast_to(shift, (F, N))
+    tol_abs = tol * np.maximum(1.0, np.abs(c).max(axis=1)) if C else np.zeros(F)
+    x = np.empty((F, N))
+    lam = np.zeros((F, C))
+    conv = np.ones(F, dtype=bool)
+    iters = 0
+    blocks, lonely = _components(B)
+    if lonely.size:
+        x[:, lonely] = np.clip(-shift[:, lonely], lo[lonely], hi[lonely])
+    for rows, cols in blocks:
+        if cols.size == 0:  # rows no unknown enters: 0 = c
+            conv &= np.abs(c[:, rows]).max(axis=1) <= tol_abs
+            x_b, lam_b = None, None
+            continue
+        Bb = np.ascontiguousarray(B[:, rows][:, :, cols])
+        cb = np.ascontiguousarray(c[:, rows])
+        cof, shf, pb, lob, hib = coef[:, cols], shift[:, cols], p[cols], lo[cols], hi[cols]
+        out = None
+        if rows.size == cols.size and method == "auto":
+            out = _square_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs)
+            if out is not None and not out[2].all():
+                out = None  # maybe singular somewhere: let the iterative methods decide
+        if out is None:
+            xb, lb = np.zeros((F, cols.size)), np.zeros((F, rows.size))
+            cb_conv = np.zeros(F, dtype=bool)
+            Btb = np.ascontiguousarray(np.swapaxes(Bb, 1, 2))
+            todo = np.arange(F)
+            if (pb == 2).all() and method != "ipm":
+                l0 = None if lam0 is None else np.asarray(lam0, dtype=float)[:, rows]
+                xb, lb, cb_conv, it = _quadratic_block(Bb, Btb, cb, 2.0 * cof, shf, lob, hib, tol_abs, l0,
+                                                       max_iter)
+                iters = max(iters, it)
+                todo = np.flatnonzero(~cb_conv) if method == "auto" else np.arange(0)
+            if todo.size:
+                xi, li, ci, it = _ipm_block(Bb, Btb, cb, cof, shf, pb, lob, hib, tol_abs, todo)
+                xb[todo], lb[todo], cb_conv[todo] = xi, li, ci
+                iters = max(iters, it)
+            out = xb, lb, cb_conv
+        x[:, cols], lam[:, rows] = out[0], out[1]
+        conv &= out[2]
+    return x, lam, conv, iters
 
 
 # --- generic per-frame standard form -----------------------------------------------------------

@@ -426,8 +426,11 @@ def test_coupled_coordinate_is_filled_from_its_independent_one(coupled_model, ch
     a = muscle_geometry(coupled_model, garbage)
     b = muscle_geometry(chain_model, exact)  # the uncoupled model at the coupled pose
     np.testing.assert_allclose(a.length, b.length, rtol=0, atol=1e-14)
-    # partial moment arm about the dependent coordinate equals the uncoupled model's
-    np.testing.assert_allclose(a.moment_arms[:, :, 1], b.moment_arms[:, :, 1], rtol=0, atol=1e-12)
+    # about the dependent coordinate: the derivative along the constraint, as OpenSim
+    # reports it: (r1 + r2 c') / c' from the uncoupled model's partial moment arms
+    slope = 0.6 * q1 + 0.8
+    along = (b.moment_arms[:, :, 0] + b.moment_arms[:, :, 1] * slope[:, None]) / slope[:, None]
+    np.testing.assert_allclose(a.moment_arms[:, :, 1], along, rtol=0, atol=1e-12)
     # total about q1 = partial q1 + partial q2 * f'(q1)
     df = 0.6 * q1 + 0.8
     np.testing.assert_allclose(

@@ -242,10 +242,12 @@ def test_tiny_coupler_moment_arm_matches_opensim(tmp_path, osim_cwd):
     q1 = np.linspace(-1.2, 0.9, 12)
     q = np.stack([q1, tiny.coupler_value(q1)], axis=1)
     geo, L, R, ks = _tiny_against_opensim(
-        tmp_path, "coupled", tiny.chain_model_text(coupled=True, mixed_moving=False), q, independent=[0]
+        tmp_path, "coupled", tiny.chain_model_text(coupled=True, mixed_moving=False), q, independent=[0, 1]
     )
     np.testing.assert_allclose(geo.length, L, rtol=0, atol=TOL_LENGTH)
+    # the independent coordinate (total derivative) and the dependent one (along the constraint)
     np.testing.assert_allclose(geo.moment_arms[:, :, 0], R[:, :, 0], rtol=0, atol=TOL_MOMENT_ARM)
+    np.testing.assert_allclose(geo.moment_arms[:, :, 1], R[:, :, 1], rtol=0, atol=TOL_MOMENT_ARM)
 
 
 def test_tiny_moving_point_with_missing_location_functions_matches_opensim(tmp_path, osim_cwd):
