@@ -438,7 +438,7 @@ def _ipm_block(B, Bt, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-
                                                                               rp, sl, su, gap))
         mu = (gap / n_bounds)[:, None]
         Sig = H + np.where(flo, zla / sl, 0.0) + np.where(fhi, zua / su, 0.0)
-        Sig = np.maximum(Sig, 1e-14 * Sig.max(axis=1, keepdims=True) + 1e-300)
+        Sig = np.maximum(Sig, 1e-14 * H.max(axis=1, keepdims=True) + 1e-300)
         Si = 1.0 / Sig
         J = _regularize(gram(Si, act), np.einsum("kcn,kn->kc", Bf[act] ** 2, Si))
         Jinv = np.linalg.inv(J)
