@@ -438,7 +438,7 @@ def register_cost(cls: type[Cost]) -> type[Cost]:
 for _c in (ActivationCost, ForceCost, MinMaxCost, ReserveCost, BendingCost):
     register_cost(_c)
 
-_ARRAY_KEYS = {"activation": {"weights"}, "reserves": {"weights"}, "bending": {"A", "b", "W"}}
+_ARRAY_KEYS = {"activation": ("weights",), "reserves": ("weights",), "bending": ("A", "b", "W")}  # ordered: errors name the first missing
 _BENDING_DEFAULTS = {"A": "bending_A", "b": "bending_b"}
 
 

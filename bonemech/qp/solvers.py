@@ -380,7 +380,7 @@ def _power_derivatives(x, coef, shift, p):
     return g, np.where(np.isfinite(H), H, 1e300)
 
 
-_DEBUG = False
+_DEBUG = None
 
 
 def _ipm_block(B, Bt, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-13, max_iter=200):
@@ -477,8 +477,11 @@ def _ipm_block(B, Bt, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-
                 lim = np.where(grow & (dx != 0), 2.0 * np.maximum(u, umin) / np.abs(dx), np.inf)
             alpha = np.minimum(alpha, lim.min(axis=1))
         a_ = alpha[:, None]
-        if _DEBUG:
-            print(it, act.size, 'alpha', alpha[:3], 'gap', gap[:3], 'rp', np.abs(rp).max(1)[:3], 'rd', np.abs(rd).max(1)[:3], 'minsl', sl.min(1)[:3], 'sig', sigma[:3,0])
+        if _DEBUG is not None:
+            q = np.flatnonzero(act == _DEBUG)
+            if q.size:
+                q = q[0]
+                print(it, f'a={alpha[q]:.3g} gap={gap[q]:.3g} rp={np.abs(rp[q]).max():.3g} rd={np.abs(rd[q]).max():.3g} argrd={np.abs(rd[q]).argmax()} sig={sigma[q,0]:.3g} mu={mu[q,0]:.3g} f={np.sum(cof[act[q]]*np.abs(xa[q]+shf[act[q]])**p):.3g} dsc={np.abs(g[q]).max():.3g}')
         x[act] = xa + a_ * dx
         lam[act] = la + a_ * dl
         zl[act] = np.where(flo, zla + a_ * dzl, 0.0)
