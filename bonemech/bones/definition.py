@@ -103,7 +103,7 @@ def _frame(x_hint: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.column_stack([x, y, z])
 
 
-def _distal_centre(model: Model, j: int) -> np.ndarray:
+def joint_centre_in_parent(model: Model, j: int) -> np.ndarray:
     """Centre of joint j in its parent body: the parent frame's origin moved by the
     joint's translations at the default coordinate values (a knee whose centre
     moves with flexion, as gait2392's, gets its centre at full extension)."""
@@ -161,7 +161,7 @@ def define_bone(
         )
     dj = max(children, key=lambda j: np.linalg.norm(model.joints[j].parent_p - model.joints[pj].child_p))
     prox = np.array(model.joints[pj].child_p, dtype=float)
-    dist = _distal_centre(model, dj)
+    dist = joint_centre_in_parent(model, dj)
     L = np.linalg.norm(dist - prox)
     if L < 1e-6:
         raise ModelError(f"bone {body!r}: proximal and distal joint centres coincide; the bone has no length")

@@ -124,6 +124,9 @@ def _portion_nonmuscle(ctx: BoneContext, bone: Bone, s: np.ndarray) -> np.ndarra
 def _region_points(ctx: BoneContext, bone: Bone, s: np.ndarray):
     """Muscle loads on the bone, split into plain points and attachment regions.
 
+    A region applies to the muscle's origin or insertion on the bone (its first
+    or last path point); via points on the same bone remain point loads.
+
     Returns ``(mus (Pb,), weight (F, S, Pb), uw (F, Pb, 6), regions)``: plain
     points with their unit-tension wrenches about the ground origin and a 0/1
     weight for "beyond the station"; ``regions`` is a list of ``(muscle, q (S,),
@@ -141,9 +144,14 @@ def _region_points(ctx: BoneContext, bone: Bone, s: np.ndarray):
         R = ctx.kin.R[:, bone.body]
         zG = R @ bone.axis  # (F, 3)
         L = bone.length
+        from bonemech.geometry.paths import path_table
+
+        start = path_table(ctx.model).start
+        # a region spreads the muscle's origin or insertion; via points stay points
+        is_end = np.isin(on, start[:-1]) | np.isin(on, start[1:] - 1)
         for name, (s0, s1) in bone.regions.items():
             j = ctx.model.muscle_index(name)
-            sel = np.flatnonzero(mus == j)
+            sel = np.flatnonzero((mus == j) & is_end)
             if sel.size == 0:
                 continue
             keep[sel] = False
@@ -179,6 +187,25 @@ def _distal_bodies(model: Model, bone: Bone) -> np.ndarray:
     return S[model.joints[bone.distal_joint].child]  # (B,)
 
 
+def _side_branches(ctx: BoneContext, bone: Bone, s: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Bodies hanging off the bone by joints other than the distal one (a patella on a
+    femur): ``(subtree (B,), weight (F, S))`` with weight 1 at stations proximal to
+    that joint's centre, whose loads then reach the section through the bone."""
+    model = ctx.model
+    S = subtree_matrix(model)
+    out = []
+    R = ctx.kin.R[:, bone.body]
+    p = ctx.kin.p[:, bone.body]
+    for j, jt in enumerate(model.joints):
+        if jt.parent != bone.body or j == bone.distal_joint:
+            continue
+        c = jt.child
+        centre = np.einsum("fij,j->fi", ctx.kin.R[:, c], jt.child_p) + ctx.kin.p[:, c]  # joint centre, ground
+        frac = bone.axial_fraction(np.einsum("fji,fj->fi", R, centre - p))  # (F,)
+        out.append((S[c], (frac[:, None] > s[None, :]).astype(float)))
+    return out
+
+
 def section_load_matrix(ctx: BoneContext, bone: Bone, stations) -> tuple[np.ndarray, np.ndarray]:
     """Linear form ``W = A F + b`` of the section loads (distal side).
 
@@ -204,6 +231,13 @@ def section_load_matrix(ctx: BoneContext, bone: Bone, stations) -> tuple[np.ndar
         sub = np.zeros((F, M, 6))
         np.add.at(sub, (slice(None), lines.muscle[on_dist]), uw[:, on_dist])
         A -= np.transpose(sub, (0, 2, 1))[:, None, :, :]
+    for sub, wgt in _side_branches(ctx, bone, s):
+        b += wgt[..., None] * np.einsum("b,fbk->fk", sub, nonmus)[:, None, :]
+        on_sub = sub[lines.body] > 0
+        if on_sub.any():
+            sb = np.zeros((F, M, 6))
+            np.add.at(sb, (slice(None), lines.muscle[on_sub]), uw[:, on_sub])
+            A -= wgt[:, :, None, None] * np.transpose(sb, (0, 2, 1))[:, None, :, :]
     mus, weight, uw, regions = _region_points(ctx, bone, s)
     if mus.size:
         E = np.zeros((mus.size, M))
@@ -298,6 +332,8 @@ def section_loads_from_context(ctx: BoneContext, bones: Sequence[Bone], stations
         nonmus = w.inertial - w.gravity - w.external - w.actuators
         WD = np.einsum("b,fbk->fk", dist, nonmus - mus_w)[:, None, :]
         WD = WD + _portion_nonmuscle(ctx, bone, s) - _point_loads_beyond(ctx, bone, s)
+        for sub, wgt in _side_branches(ctx, bone, s):
+            WD = WD + wgt[..., None] * np.einsum("b,fbk->fk", sub, nonmus - mus_w)[:, None, :]
         mus, weight, uw, regions = _region_points(ctx, bone, s)
         if mus.size:
             WD = WD - weight @ (uw * T[:, mus, None])  # (F, S, Pb) @ (F, Pb, 6)

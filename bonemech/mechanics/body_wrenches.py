@@ -55,8 +55,10 @@ def muscle_body_wrenches(model: Model, lines: ForceLines, tension: np.ndarray) -
     F = lines.position.shape[0]
     if tension.shape != (F, model.n_muscles):
         raise DataError(f"muscle forces: expected shape ({F}, {model.n_muscles}), found {tension.shape}")
-    w = muscle_unit_wrenches(lines) * tension[:, lines.muscle][..., None]
     out = np.zeros((F, model.n_bodies, 6))
+    if lines.body.size == 0:  # a model without muscles
+        return out
+    w = muscle_unit_wrenches(lines) * tension[:, lines.muscle][..., None]
     order = np.argsort(lines.body, kind="stable")
     bodies = lines.body[order]
     first = np.flatnonzero(np.r_[True, bodies[1:] != bodies[:-1]])

@@ -33,20 +33,25 @@ def _default_qp_solver() -> str:
 def choose_solver(terms, n_frames: int, n_unknowns: int) -> tuple[str, str]:
     """``(primary, fallback)`` solver names for a list of primitive terms.
 
-    Measured on benchmarks/bench_qp.py (1500 frames, 92 muscles, 23 coordinates, p = 2):
-    daqp 0.26 ms a frame, the vectorised Newton path 0.3-0.4 ms, osqp 1.2 ms, clarabel 1.8 ms,
-    highs 3.9 ms, cvxpy 7 ms. Hence: QP-representable costs (p in {1, 2}, least squares, min/max
-    blends) go to :data:`DEFAULT_QP_SOLVER`; separable costs with other exponents (p = 3, 5, ...)
-    to the vectorised ``newton`` path with cvxpy for the frames it does not converge on; purely
-    linear costs to ``linprog`` (HiGHS); anything else to cvxpy (Clarabel).
+    Measured on the gait2392 walk (benchmarks/bench_qp.py: 1500 frames, 92 muscles, 6 pelvis
+    residual actuators, 23 coordinates): at p = 2 the vectorised ``newton`` path (semismooth Newton,
+    exact to round-off) takes about 0.1 s for all frames against 0.45 s for daqp frame by frame
+    (0.3 ms a frame), 1.8 ms a frame for clarabel and 7 ms for cvxpy; at p = 3 and 10 its vectorised
+    interior-point method takes about 1 s against 25 ms a frame for cvxpy (which fails on most
+    frames at p = 10). Hence: separable costs (every unknown in one power term with p > 1, e.g.
+    OpenSim's ``activation:p=P reserves:p=P``) go to ``newton``, with :data:`DEFAULT_QP_SOLVER`
+    (p = 2) or cvxpy for the frames it does not finish; other QP-representable costs (p in {1, 2},
+    least squares, min/max blends) to :data:`DEFAULT_QP_SOLVER`; purely linear costs to
+    ``linprog`` (HiGHS); anything else to cvxpy (Clarabel).
     """
     family = term_family(terms)
     if family == "linear":
         return "linprog", "cvxpy"
+    if family == "separable_candidate" and separable_form(terms, n_frames, n_unknowns) is not None:
+        quadratic = all(t.p == 2 for t in terms)
+        return "newton", (_default_qp_solver() if quadratic else "cvxpy")
     if family == "quadratic" or (family == "separable_candidate" and all(t.p == 2 for t in terms)):
         return _default_qp_solver(), "clarabel"
-    if separable_form(terms, n_frames, n_unknowns) is not None:
-        return "newton", "cvxpy"
     return "cvxpy", "cvxpy"
 
 
@@ -84,11 +89,13 @@ def solve_static_optimization(
         Specification (see :func:`bonemech.qp.costs.parse_cost`); ``"activation:p=P reserves:p=P"``
         is OpenSim's StaticOptimization cost at ``activation_exponent = P``.
     solver : str
-        ``"auto"``, ``"newton"`` (vectorised, separable costs), ``"linprog"``, ``"cvxpy"`` or a
+        ``"auto"``, ``"newton"`` (vectorised, separable costs: semismooth Newton at p = 2, an
+        interior-point method otherwise), ``"linprog"``, ``"cvxpy"`` or a
         qpsolvers backend name (see :func:`bonemech.qp.solvers.available_solvers`).
     warm_start : bool
         Start each frame from the previous frame's solution (per-frame solvers that accept an
-        initial guess) or multipliers (Newton retries).
+        initial guess). The vectorised ``newton`` path always starts each frame from its solved
+        neighbours' multipliers (coarse-to-fine in time).
     progress : bool
         Show a rich progress bar over per-frame solves of more than 100 frames.
     arrays : mapping, optional
@@ -121,6 +128,8 @@ def solve_static_optimization(
     primary, fallback = choose_solver(terms, F, N)
     if solver != "auto":
         primary = solver
+        if fallback == primary and primary not in ("cvxpy", "linprog"):
+            fallback = "clarabel"  # a second exact QP backend (a no-op when primary is clarabel)
     family = term_family(terms)
     if primary == "newton":
         sep = separable_form(terms, F, N)
@@ -145,22 +154,18 @@ def solve_static_optimization(
 
     if primary == "newton":
         coef, shift, p = sep
+        # at p = 2 the frames Newton does not finish (infeasible ones, mostly) go to phase one and
+        # the active-set QP fallback below rather than to the interior point method
+        method = "newton" if (p == 2).all() else "auto"
         if vectorized:
-            x, lam, conv, _ = solve_separable(B, c, coef, shift, p, lo, hi, tol=tol)
+            x, lam, conv, _ = solve_separable(B, c, coef, shift, p, lo, hi, tol=tol, method=method)
         else:
             x, lam, conv = np.empty((F, N)), np.empty((F, C)), np.zeros(F, bool)
             for k in range(F):
                 sl = slice(k, k + 1)
-                xk, lk, ck, _ = solve_separable(B[sl], c[sl], coef[sl], shift[sl], p, lo, hi, tol=tol)
+                xk, lk, ck, _ = solve_separable(B[sl], c[sl], coef[sl], shift[sl], p, lo, hi, tol=tol,
+                                                method=method)
                 x[k], lam[k], conv[k] = xk[0], lk[0], ck[0]
-        if warm_start and not conv.all() and conv.any():
-            # retry from the multipliers of the nearest earlier converged frame
-            bad = np.flatnonzero(~conv)
-            good = np.flatnonzero(conv)
-            src = good[np.clip(np.searchsorted(good, bad) - 1, 0, good.size - 1)]
-            xr, lr, cr, _ = solve_separable(B[bad], c[bad], coef[bad], shift[bad], p, lo, hi,
-                                            lam0=lam[src], tol=tol)
-            x[bad[cr]], conv[bad[cr]] = xr[cr], True
         X[conv] = x[conv]
         todo = np.flatnonzero(~conv)
         primary = fallback
@@ -227,7 +232,7 @@ def solve_static_optimization(
     X[~ok] = np.nan
     a, e = X[:, :M], X[:, M:]
     Fm = problem.passive + a * problem.capacity
-    residual = np.einsum("kcn,kn->kc", B, X) - c
+    residual = (B @ X[..., None])[..., 0] - c
     value = np.full(F, np.nan)
     if ok.any():
         value[ok] = terms_value(terms, np.where(ok[:, None], X, 0.0))[ok]

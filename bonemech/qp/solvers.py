@@ -157,6 +157,44 @@ def _mv(A, v):
     return (A @ v[..., None])[..., 0]
 
 
+def _vm(v, A):
+    """Batched vector-matrix product (F, m) @ (F, m, n) -> (F, n), i.e. ``A^T v`` per frame."""
+    return (v[:, None, :] @ A)[:, 0]
+
+
+def _take(A, idx):
+    """``A[idx]`` for a sorted index array, without the copy when it selects every frame."""
+    return A if idx.size == A.shape[0] else A[idx]
+
+
+def _solve(J, r):
+    """Batched ``J^-1 r`` for (n, C, C) and (n, C); frames with a singular ``J`` get NaN."""
+    try:
+        return np.linalg.solve(J, r[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(r.shape, np.nan)
+        for k in range(J.shape[0]):
+            try:
+                out[k] = np.linalg.solve(J[k], r[k])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def _inverse(J):
+    """Batched inverse of (n, C, C); frames with a singular ``J`` get NaN."""
+    try:
+        return np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        out = np.full(J.shape, np.nan)
+        for k in range(J.shape[0]):
+            try:
+                out[k] = np.linalg.inv(J[k])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 def _components(B):
     """Blocks of the union sparsity pattern of ``B`` (F, C, N) over frames.
 
@@ -183,9 +221,9 @@ class _Gram:
     """``B diag(D) B^T`` for stacks of frames, using the union sparsity pattern of ``B`` when that
     is sparse enough (muscles cross few coordinates), else a batched matmul."""
 
-    def __init__(self, B, Bt):
+    def __init__(self, B):
         F, C, N = B.shape
-        self.B, self.Bt, self.C = B, Bt, C
+        self.B, self.C = B, C
         pat = (B != 0).any(axis=0)
         a, b, i = [], [], []
         for j in range(N):
@@ -206,9 +244,10 @@ class _Gram:
 
     def __call__(self, D, frames):
         if self.sparse:
-            X = self.Q[frames] * D[:, self.i]
+            X = _take(self.Q, frames) * D[:, self.i]
             return np.ascontiguousarray((self.S @ X.T).T).reshape(-1, self.C, self.C)
-        return (self.B[frames] * D[:, None, :]) @ self.Bt[frames]
+        Bf = _take(self.B, frames)
+        return (Bf * D[:, None, :]) @ np.swapaxes(Bf, 1, 2)
 
 
 def _regularize(J, rowfull, rel=1e-12):
@@ -268,7 +307,7 @@ def _exact_step(y, s, w2, sh, lo, hi, dr, dc):
     return t
 
 
-def _ssn_quadratic(B, Bt, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames, lam, max_iter):
+def _ssn_quadratic(B, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames, lam, max_iter):
     """Semismooth Newton with exact line search on the dual of a p = 2 block, for ``frames``.
 
     ``x(lambda) = clip(B^T lambda / (2 coef) - shift, lo, hi)`` is piecewise linear, so the Newton
@@ -280,30 +319,45 @@ def _ssn_quadratic(B, Bt, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames, lam
     lam = np.array(lam, dtype=float, copy=True)
     x = np.empty((n, N))
     conv = np.zeros(n, dtype=bool)
+    extra = np.zeros(n, dtype=int)
+    best = np.full(n, np.inf)
     act = np.arange(n)
-    Y = _mv(Bt[frames], lam)
+    Y = _vm(lam, _take(B, frames))
     it = 0
     for it in range(1, max_iter + 1):
         fa = frames[act]
+        Bfa = _take(B, fa)
         y = Y[act]
         xu = y / w2[fa] - sh[fa]
         xa = np.clip(xu, lo, hi)
-        r = c[fa] - _mv(B[fa], xa)
-        ok = np.abs(r).max(axis=1) <= tol_abs[fa]
-        x[act] = xa
-        conv[act[ok]] = True
-        keep = ~ok
-        act, fa, y, xu, r = act[keep], fa[keep], y[keep], xu[keep], r[keep]
-        if act.size == 0:
+        r = c[fa] - _mv(Bfa, xa)
+        # converged at tol_abs, but a frame goes on (up to 3 steps, typically 1) to round-off:
+        # once the active set is right a step is exact, and the cost is then exact too
+        rmax = np.abs(r).max(axis=1)
+        loose = rmax <= tol_abs[fa]
+        extra[act] += loose
+        ok = (rmax <= 1e-3 * tol_abs[fa]) | (extra[act] > 3)
+        better = rmax < best[act]  # keep each frame's best iterate
+        x[act[better]], best[act[better]] = xa[better], rmax[better]
+        conv[act[loose & better]] = True
+        if ok.all():
             break
+        if ok.any():
+            keep = ~ok
+            act, fa, y, xu, r, Bfa = act[keep], fa[keep], y[keep], xu[keep], r[keep], Bfa[keep]
         D = ((xu > lo) & (xu < hi)) / w2[fa]
         J = _regularize(gram(D, fa), rowfull[fa])
-        d = np.linalg.solve(J, r[..., None])[..., 0]
-        s = _mv(Bt[fa], d)
-        t = _exact_step(y, s, w2[fa], sh[fa], lo, hi, np.einsum("kc,kc->k", d, r),
-                        np.einsum("kc,kc->k", d, c[fa]))
-        lam[act] += t[:, None] * d
-        Y[act] = y + t[:, None] * s
+        with np.errstate(all="ignore"):
+            d = _solve(J, r)
+            s = _vm(d, Bfa)
+            t = _exact_step(y, s, w2[fa], sh[fa], lo, hi, np.einsum("kc,kc->k", d, r),
+                            np.einsum("kc,kc->k", d, c[fa]))
+            ln = lam[act] + t[:, None] * d
+            yn = y + t[:, None] * s
+        # multipliers that run away belong to infeasible frames (an unbounded dual): stop those
+        fin = np.isfinite(ln).all(axis=1) & np.isfinite(yn).all(axis=1) & (np.abs(ln).max(axis=1) < 1e150)
+        lam[act[fin]], Y[act[fin]] = ln[fin], yn[fin]
+        act = act[fin]
     return x, lam, conv, it
 
 
@@ -320,17 +374,18 @@ def _interpolate_multipliers(lam, known, new):
 def _unbounded_multipliers(B, c, w2, sh, gram, rowfull, frames):
     """Multipliers of the p = 2 problem without bounds: ``(B W B^T) lambda = c + B shift``, W = 1/(2 coef)."""
     J = _regularize(gram(1.0 / w2[frames], frames), rowfull[frames])
-    return np.linalg.solve(J, (c[frames] + _mv(B[frames], sh[frames]))[..., None])[..., 0]
+    return _solve(J, c[frames] + _mv(_take(B, frames), sh[frames]))
 
 
-def _quadratic_block(B, Bt, c, w2, sh, lo, hi, tol_abs, lam0, max_iter, coarse=16):
+def _quadratic_block(B, c, w2, sh, lo, hi, tol_abs, lam0, max_iter, coarse=16):
     """All frames of a p = 2 block, coarse-to-fine in time: solve every 2^L-th frame from the
     unbounded multipliers, then the frames halfway between from the interpolated multipliers of
     their solved neighbours, halving the stride down to 1. Neighbouring frames of a trial share
     most of their active set, so most frames need one Newton step (and one check)."""
     F, C, N = B.shape
-    gram = _Gram(B, Bt)
-    rowfull = np.einsum("kcn,kn->kc", B * B, 1.0 / w2)
+    gram = _Gram(B)
+    # the diagonal of B W B^T with every unknown free: the scale of the regularisation
+    rowfull = np.diagonal(gram(1.0 / w2, np.arange(F)), axis1=1, axis2=2).copy()
     lam = np.zeros((F, C))
     x = np.empty((F, N))
     conv = np.zeros(F, dtype=bool)
@@ -338,7 +393,7 @@ def _quadratic_block(B, Bt, c, w2, sh, lo, hi, tol_abs, lam0, max_iter, coarse=1
 
     def run(frames, lam_start):
         nonlocal iters
-        xs, ls, cs, it = _ssn_quadratic(B, Bt, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames,
+        xs, ls, cs, it = _ssn_quadratic(B, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames,
                                         lam_start, max_iter)
         x[frames], lam[frames], conv[frames] = xs, ls, cs
         iters = max(iters, it)
@@ -380,112 +435,144 @@ def _power_derivatives(x, coef, shift, p):
     return g, np.where(np.isfinite(H), H, 1e300)
 
 
-_DEBUG = None
+def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-13, rd_tol=1e-10, max_iter=200):
+    """Primal-dual interior-point method on a separable block, vectorised over ``frames``.
 
-
-def _ipm_block(B, Bt, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-13, max_iter=200):
-    """Primal-dual interior point (Mehrotra predictor-corrector) on a separable block, vectorised
-    over ``frames``; each iteration factors one ``C x C`` matrix ``B Sigma^-1 B^T`` per frame.
-
-    Robust where the dual Newton map is badly scaled (p = 10: ``x(y) ~ y^(1/9)``). Stops when
-    ``max|B x - c| <= tol_abs``, the stationarity residual is below 1e-10 of the gradient scale and
-    the duality gap is below ``gap_tol`` of the cost. Returns ``(x, lam, converged, iterations)``.
+    Each iteration solves the primal-dual Newton system of the barrier problem at
+    ``mu_target = sigma * gap / m`` through one ``C x C`` matrix ``B Sigma^-1 B^T`` per frame
+    (``Sigma = f'' + z/s``), then backtracks (Armijo) on the convex exact-penalty merit
+    ``f - mu_target sum log s + nu |B x - c|_1``, for which that direction is a descent direction:
+    so every frame converges however nonlinear ``f`` is (p = 10, where the dual map
+    ``x(y) ~ y^(1/9)`` defeats Newton on the dual). Stops when ``max|B x - c| <= tol_abs``, the
+    stationarity residual is below 1e-10 of the gradient scale and the duality gap is below
+    ``gap_tol`` of the cost. Returns ``(x, lam, converged, iterations)`` for ``frames``.
     """
-    n, N, C = frames.size, B.shape[2], B.shape[1]
-    Bf, Btf, cf = B[frames], Bt[frames], c[frames]
+    n, N = frames.size, B.shape[2]
+    Bf, cf, tolf = _take(B, frames), c[frames], tol_abs[frames]
     cof, shf = coef[frames], shift[frames]
-    gram = _Gram(Bf, Btf)
+    gram = _Gram(Bf)
     every = np.arange(n)
     flo, fhi = np.isfinite(lo), np.isfinite(hi)
     lo_, hi_ = np.where(flo, lo, 0.0), np.where(fhi, hi, 0.0)
-    rowfull = np.einsum("kcn,kn->kc", Bf * Bf, 1.0 / cof)
+    m = max(1, int(flo.sum() + fhi.sum()))
     # start: the unbounded p = 2 least-cost point, pushed into the box
     w2 = 2.0 * cof
+    rowfull = np.diagonal(gram(1.0 / w2, every), axis1=1, axis2=2).copy()
     lam = _unbounded_multipliers(Bf, cf, w2, shf, gram, rowfull, every)
-    x = _mv(Btf, lam) / w2 - shf
+    x = _vm(lam, Bf) / w2 - shf
     width = np.where(flo & fhi, hi_ - lo_, np.inf)
     margin = np.where(np.isfinite(width), 0.1 * width, 0.1 * np.maximum(1.0, np.abs(np.where(flo, lo_, hi_))))
     x = np.clip(x, np.where(flo, lo_ + margin, -np.inf), np.where(fhi, hi_ - margin, np.inf))
     g, _ = _power_derivatives(x, cof, shf, p)
     z0 = np.maximum(np.abs(g).mean(axis=1, keepdims=True), 1e-300)
-    zl = np.where(flo, z0, 0.0)
-    zu = np.where(fhi, z0, 0.0)
-    lam = np.linalg.solve(_regularize(gram(np.ones((n, N)), every), rowfull), _mv(Bf, g - zl + zu)[..., None])[..., 0]
-    n_bounds = max(1, int(flo.sum() + fhi.sum()))
+    zl, zu = np.where(flo, z0, 0.0), np.where(fhi, z0, 0.0)
+    rp = cf - _mv(Bf, x)
     conv = np.zeros(n, dtype=bool)
     act = every
     it = 0
-    for it in range(1, max_iter + 1):
-        xa, la, zla, zua = x[act], lam[act], zl[act], zu[act]
-        g, H = _power_derivatives(xa, cof[act], shf[act], p)
-        y = _mv(Btf[act], la)
-        rd = g - y - zla + zua
-        rp = cf[act] - _mv(Bf[act], xa)
-        sl = np.where(flo, xa - lo_, 1.0)
-        su = np.where(fhi, hi_ - xa, 1.0)
-        gap = (sl * zla + su * zua).sum(axis=1)
-        fval = np.sum(cof[act] * np.abs(xa + shf[act]) ** p, axis=1)
-        dscale = np.maximum(np.abs(g).max(axis=1), np.abs(y).max(axis=1))
-        ok = ((np.abs(rp).max(axis=1) <= tol_abs[frames[act]])
-              & (np.abs(rd).max(axis=1) <= 1e-10 * np.maximum(dscale, 1e-300))
-              & (gap <= gap_tol * np.maximum(fval, 1e-300)))
-        conv[act[ok]] = True
-        keep = ~ok
-        act = act[keep]
-        if act.size == 0:
-            break
-        xa, la, zla, zua, g, H, y, rd, rp, sl, su, gap = (v[keep] for v in (xa, la, zla, zua, g, H, y, rd,
-                                                                              rp, sl, su, gap))
-        mu = (gap / n_bounds)[:, None]
-        Sig = H + np.where(flo, zla / sl, 0.0) + np.where(fhi, zua / su, 0.0)
-        Sig = np.maximum(Sig, 1e-14 * H.max(axis=1, keepdims=True) + 1e-300)
-        Si = 1.0 / Sig
-        J = _regularize(gram(Si, act), np.einsum("kcn,kn->kc", Bf[act] ** 2, Si))
-        Jinv = np.linalg.inv(J)
-        Ba, Bta = Bf[act], Btf[act]
 
-        def direction(vl, vu):
-            rx = -rd + np.where(flo, vl / sl - zla, 0.0) - np.where(fhi, vu / su - zua, 0.0)
-            dl = _mv(Jinv, rp - _mv(Ba, Si * rx))
-            dx = Si * (rx + _mv(Bta, dl))
-            dzl = np.where(flo, (vl - sl * zla - zla * dx) / sl, 0.0)
-            dzu = np.where(fhi, (vu - su * zua + zua * dx) / su, 0.0)
-            return dx, dl, dzl, dzu
+    def phi(xv, cofv, shfv, muv):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bar = (np.where(flo, np.log(np.where(flo, xv - lo_, 1.0)), 0.0)
+                   + np.where(fhi, np.log(np.where(fhi, hi_ - xv, 1.0)), 0.0)).sum(axis=1)
+        return np.sum(cofv * np.abs(xv + shfv) ** p, axis=1) - muv * bar
 
-        def max_step(dx, dzl, dzu):
+    # infeasible frames drive slacks to zero and multipliers to infinity: they are dropped below
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for it in range(1, max_iter + 1):
+            xa, rpa, zla, zua = x[act], rp[act], zl[act], zu[act]
+            cofa, shfa = cof[act], shf[act]
+            g, H = _power_derivatives(xa, cofa, shfa, p)
+            sl = np.where(flo, xa - lo_, 1.0)
+            su = np.where(fhi, hi_ - xa, 1.0)
+            Ba = _take(Bf, act)
+            y = _vm(lam[act], Ba)
+            rd = g - y - zla + zua
+            gap = np.where(flo, sl * zla, 0.0).sum(axis=1) + np.where(fhi, su * zua, 0.0).sum(axis=1)
+            fval = np.sum(cofa * np.abs(xa + shfa) ** p, axis=1)
+            dscale = np.maximum(np.maximum(np.abs(g).max(axis=1), np.abs(y).max(axis=1)), 1e-300)
+            ok = ((np.abs(rpa).max(axis=1) <= tolf[act]) & (gap <= gap_tol * np.maximum(fval, 1e-300))
+                  & (np.abs(rd).max(axis=1) <= rd_tol * dscale))
+            conv[act[ok]] = True
+            keep = ~ok
+            if not keep.any():
+                break
+            act, xa, rpa, zla, zua, cofa, shfa, g, H, sl, su, gap = (
+                v[keep] for v in (act, xa, rpa, zla, zua, cofa, shfa, g, H, sl, su, gap))
+            # drive the gap down only once (nearly) feasible: complementarity that converges ahead of
+            # feasibility pins unknowns to bounds they must leave (an ill-conditioned B Sigma^-1 B^T)
+            feas = np.abs(rpa).max(axis=1) <= 1e-6 * np.maximum(1.0, np.abs(cf[act]).max(axis=1))
+            mut = np.where(feas, 0.1, 0.5) * gap / m
+            mt = mut[:, None]
+            grad = g - np.where(flo, mt / sl, 0.0) + np.where(fhi, mt / su, 0.0)
+            Sig = H + np.where(flo, zla / sl, 0.0) + np.where(fhi, zua / su, 0.0)
+            Sig = np.maximum(Sig, 1e-14 * H.max(axis=1, keepdims=True) + 1e-300)
+            Si = 1.0 / Sig
+            if not keep.all():
+                Ba = Ba[keep]
+            J = gram(Si, act)
+            J = _regularize(J, np.diagonal(J, axis1=1, axis2=2).copy())
+            # in increments of lambda, so that the right-hand side vanishes at the solution and the
+            # regularisation and round-off of the C x C solve stay relative to the remaining error
+            la = lam[act]
+            rdt = grad - _vm(la, Ba)
+            Jinv = _inverse(J)
+            dl = _mv(Jinv, rpa + _mv(Ba, Si * rdt))
+            dx = Si * (_vm(dl, Ba) - rdt)
+            for _ in range(2):
+                # iterative refinement: J is ill-conditioned once unknowns sit at their bounds
+                # (Sigma^-1 -> 0), and B dx = B x - c must hold to round-off for feasibility
+                dd = _mv(Jinv, rpa - _mv(Ba, dx))
+                dl += dd
+                dx += Si * _vm(dd, Ba)
+            ln = la + dl
+            dzl = np.where(flo, (mt - sl * zla - zla * dx) / sl, 0.0)
+            dzu = np.where(fhi, (mt - su * zua + zua * dx) / su, 0.0)
+            # longest step inside the box, then backtracking on the merit function
             with np.errstate(divide="ignore", invalid="ignore"):
-                ratios = np.concatenate([np.where(flo & (dx < 0), -sl / dx, np.inf),
-                                         np.where(fhi & (dx > 0), su / dx, np.inf),
-                                         np.where(dzl < 0, -zla / dzl, np.inf),
-                                         np.where(dzu < 0, -zua / dzu, np.inf)], axis=1)
-            return np.minimum(1.0, ratios.min(axis=1))
-
-        zero = np.zeros_like(xa)
-        dx, dl, dzl, dzu = direction(zero, zero)
-        aa = max_step(dx, dzl, dzu)[:, None]
-        gap_aff = ((sl + aa * dx) * (zla + aa * dzl) * flo + (su - aa * dx) * (zua + aa * dzu) * fhi).sum(axis=1)
-        sigma = np.clip(gap_aff / np.maximum(gap, 1e-300), 0.0, 1.0)[:, None] ** 3
-        dx, dl, dzl, dzu = direction(sigma * mu - dx * dzl, sigma * mu + dx * dzu)
-        alpha = np.minimum(1.0, 0.995 * max_step(dx, dzl, dzu))
-        # for p > 2 the curvature grows fast away from the minimum of a term without a bound on
-        # that side: let |x + shift| at most triple in one step there
-        grow = (p > 2) & np.where(dx > 0, ~fhi, ~flo)
-        if grow.any():
-            u = np.abs(xa + shf[act])
-            umin = 1e-3 * np.maximum(1.0, u.max(axis=1, keepdims=True))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lim = np.where(grow & (dx != 0), 2.0 * np.maximum(u, umin) / np.abs(dx), np.inf)
-            alpha = np.minimum(alpha, lim.min(axis=1))
-        a_ = alpha[:, None]
-        if _DEBUG is not None:
-            q = np.flatnonzero(act == _DEBUG)
-            if q.size:
-                q = q[0]
-                print(it, f'a={alpha[q]:.3g} gap={gap[q]:.3g} rp={np.abs(rp[q]).max():.3g} rd={np.abs(rd[q]).max():.3g} argrd={np.abs(rd[q]).argmax()} sig={sigma[q,0]:.3g} mu={mu[q,0]:.3g} f={np.sum(cof[act[q]]*np.abs(xa[q]+shf[act[q]])**p):.3g} dsc={np.abs(g[q]).max():.3g}')
-        x[act] = xa + a_ * dx
-        lam[act] = la + a_ * dl
-        zl[act] = np.where(flo, zla + a_ * dzl, 0.0)
-        zu[act] = np.where(fhi, zua + a_ * dzu, 0.0)
+                rx = np.concatenate([np.where(flo & (dx < 0), -sl / dx, np.inf),
+                                     np.where(fhi & (dx > 0), su / dx, np.inf)], axis=1)
+                rz = np.concatenate([np.where(dzl < 0, -zla / dzl, np.inf),
+                                     np.where(dzu < 0, -zua / dzu, np.inf)], axis=1)
+            alpha = np.minimum(1.0, 0.995 * rx.min(axis=1))
+            alpha_z = np.minimum(1.0, 0.995 * rz.min(axis=1))
+            nu = 2.0 * np.abs(ln).max(axis=1) + 1e-300
+            r1 = np.abs(rpa).sum(axis=1)
+            m0 = phi(xa, cofa, shfa, mut) + nu * r1
+            slope = np.einsum("kn,kn->k", grad, dx) - nu * r1
+            pending = np.ones(act.size, dtype=bool)
+            for _ in range(60):
+                idx = np.flatnonzero(pending)
+                if idx.size == 0:
+                    break
+                a = alpha[idx]
+                xt = xa[idx] + a[:, None] * dx[idx]
+                mtr = phi(xt, cofa[idx], shfa[idx], mut[idx]) + nu[idx] * (1 - a) * r1[idx]
+                good = np.isfinite(mtr) & (mtr <= m0[idx] + 1e-4 * a * np.minimum(slope[idx], 0.0)
+                                           + 1e-13 * np.abs(m0[idx]))
+                pending[idx[good]] = False
+                alpha[idx[~good]] *= 0.5
+            fin = np.isfinite(dx).all(axis=1) & np.isfinite(dl).all(axis=1) & np.isfinite(alpha)
+            if not fin.all():  # a frame whose Newton system broke down (infeasible): give it up
+                act, xa, rpa, zla, zua, dx, dl, ln, dzl, dzu, alpha, alpha_z, mt, mut = (
+                    v[fin] for v in (act, xa, rpa, zla, zua, dx, dl, ln, dzl, dzu, alpha, alpha_z, mt, mut))
+                if not act.size:
+                    break
+            a_ = alpha[:, None]
+            xn = xa + a_ * dx
+            x[act] = xn
+            lam[act] = ln
+            az = alpha_z[:, None]
+            sln = np.where(flo, xn - lo_, 1.0)
+            sun = np.where(fhi, hi_ - xn, 1.0)
+            # keep z within a factor of the central value mu / s (as IPOPT does)
+            zl[act] = np.where(flo, np.clip(zla + az * dzl, 1e-10 * mt / sln, 1e10 * mt / sln), 0.0)
+            zu[act] = np.where(fhi, np.clip(zua + az * dzu, 1e-10 * mt / sun, 1e10 * mt / sun), 0.0)
+            rp[act] = (1 - a_) * rpa
+            full = alpha >= 1.0 - 1e-12
+            if full.any():  # recompute the residual exactly once a full step restores feasibility
+                k = act[full]
+                rp[k] = cf[k] - _mv(Bf[k], x[k])
     return np.clip(x, lo, hi), lam, conv, it
 
 
@@ -533,8 +620,9 @@ def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_i
     tol : float
         Convergence when ``max|B x - c| <= tol * max(1, max|c|)`` per frame.
     method : {"auto", "newton", "ipm"}
-        Force the p = 2 Newton iteration (``"newton"``, quadratic blocks only) or the interior point
-        method (``"ipm"``); ``"auto"`` picks by block as above.
+        ``"auto"`` as above; ``"newton"`` leaves the frames that the p = 2 Newton iteration does not
+        finish unconverged (for a caller with its own fallback, such as an active-set QP solver);
+        ``"ipm"`` uses the interior point method for every block that is not square.
 
     Returns
     -------
@@ -554,45 +642,51 @@ def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_i
     hi = np.broadcast_to(np.asarray(hi, dtype=float), (N,))
     coef = np.broadcast_to(coef, (F, N))
     shift = np.broadcast_to(shift, (F, N))
+    if method not in ("auto", "newton", "ipm"):
+        raise SolverError(f"solve_separable: method must be 'auto', 'newton' or 'ipm', found {method!r}")
     tol_abs = tol * np.maximum(1.0, np.abs(c).max(axis=1)) if C else np.zeros(F)
+    fixed = lo == hi
+    if fixed.any():
+        # unknowns with equal bounds are constants: move them to the right-hand side
+        c = c - _mv(B[:, :, fixed], np.broadcast_to(lo[fixed], (F, int(fixed.sum()))))
+        B = np.where(fixed, 0.0, B)
     x = np.empty((F, N))
     lam = np.zeros((F, C))
     conv = np.ones(F, dtype=bool)
     iters = 0
     blocks, lonely = _components(B)
-    if lonely.size:
+    if lonely.size:  # each at the minimum of its own term (fixed unknowns at their bound)
         x[:, lonely] = np.clip(-shift[:, lonely], lo[lonely], hi[lonely])
     for rows, cols in blocks:
         if cols.size == 0:  # rows no unknown enters: 0 = c
             conv &= np.abs(c[:, rows]).max(axis=1) <= tol_abs
-            x_b, lam_b = None, None
             continue
-        Bb = np.ascontiguousarray(B[:, rows][:, :, cols])
-        cb = np.ascontiguousarray(c[:, rows])
+        whole = rows.size == C and cols.size == N
+        Bb = B if whole else B[:, rows[:, None], cols[None, :]]
+        cb = c if rows.size == C else c[:, rows]
         cof, shf, pb, lob, hib = coef[:, cols], shift[:, cols], p[cols], lo[cols], hi[cols]
-        out = None
-        if rows.size == cols.size and method == "auto":
-            out = _square_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs)
-            if out is not None and not out[2].all():
-                out = None  # maybe singular somewhere: let the iterative methods decide
-        if out is None:
-            xb, lb = np.zeros((F, cols.size)), np.zeros((F, rows.size))
-            cb_conv = np.zeros(F, dtype=bool)
-            Btb = np.ascontiguousarray(np.swapaxes(Bb, 1, 2))
-            todo = np.arange(F)
+        xb, lb = np.zeros((F, cols.size)), np.zeros((F, rows.size))
+        okb = np.zeros(F, dtype=bool)
+        if rows.size == cols.size:
+            sq = _square_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs)
+            if sq is not None:
+                xb, lb, okb = sq
+        todo = np.flatnonzero(~okb)
+        if todo.size:
             if (pb == 2).all() and method != "ipm":
-                l0 = None if lam0 is None else np.asarray(lam0, dtype=float)[:, rows]
-                xb, lb, cb_conv, it = _quadratic_block(Bb, Btb, cb, 2.0 * cof, shf, lob, hib, tol_abs, l0,
-                                                       max_iter)
+                sub = todo if todo.size < F else slice(None)
+                l0 = None if lam0 is None else np.asarray(lam0, dtype=float)[todo][:, rows]
+                xq, lq, cq, it = _quadratic_block(Bb[sub], cb[sub], 2.0 * cof[sub], shf[sub], lob, hib,
+                                                  tol_abs[todo], l0, max_iter)
+                xb[todo], lb[todo], okb[todo] = xq, lq, cq
                 iters = max(iters, it)
-                todo = np.flatnonzero(~cb_conv) if method == "auto" else np.arange(0)
+                todo = todo[~cq] if method == "auto" else todo[:0]
             if todo.size:
-                xi, li, ci, it = _ipm_block(Bb, Btb, cb, cof, shf, pb, lob, hib, tol_abs, todo)
-                xb[todo], lb[todo], cb_conv[todo] = xi, li, ci
+                xi, li, ci, it = _barrier_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs, todo)
+                xb[todo], lb[todo], okb[todo] = xi, li, ci
                 iters = max(iters, it)
-            out = xb, lb, cb_conv
-        x[:, cols], lam[:, rows] = out[0], out[1]
-        conv &= out[2]
+        x[:, cols], lam[:, rows] = xb, lb
+        conv &= okb
     return x, lam, conv, iters
 
 

@@ -165,9 +165,9 @@ def read_markers(path: str | Path, model) -> dict:
 def _lengths_from_model(model, markers) -> dict:
     """Thigh (hip to knee centre), shank (knee to ankle centre) and trunk (hip centre to shoulder marker)."""
     jt = {j.name: j for j in model.joints}
-    from bonemech.bones.definition import _distal_centre
+    from bonemech.bones.definition import joint_centre_in_parent
 
-    thigh = float(np.linalg.norm(_distal_centre(model, model.joint_index("knee_r"))[:2]))
+    thigh = float(np.linalg.norm(joint_centre_in_parent(model, model.joint_index("knee_r"))[:2]))
     shank = float(np.linalg.norm(jt["ankle_r"].parent_p[:2]))
     b, sh = markers["shoulder"]
     hip = jt["hip_r"].parent_p
