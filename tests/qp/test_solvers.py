@@ -57,10 +57,14 @@ def test_newton_matches_cvxpy_for_higher_powers(prob, p):
     _check_solution(prob, res)
     _check_solution(prob, ref)
     # Clarabel stops at an absolute duality gap of 1e-12 (set in solvers._CVXPY_OPTIONS), which
-    # is the attainable agreement on tiny costs; the KKT-exact Newton answer may only be better
-    assert (res.cost <= ref.cost + 1e-12).all()
+    # is the attainable agreement on tiny costs; the KKT-exact Newton answer may only be better,
+    # up to what Clarabel's feasibility tolerance (1e-11 on B x = c) buys it: lambda * 1e-11
+    assert (res.cost <= ref.cost * (1 + 1e-9) + 1e-12).all()
     np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(res.activations, ref.activations, atol=1e-4)
+    # an activation below 0.05 weighs < 3e-7 at p = 5 and is not determined by Clarabel's
+    # tolerances (the KKT-exact answer may have it at its bound where Clarabel has 1e-4)
+    loaded = ref.activations > 0.05
+    np.testing.assert_allclose(res.activations[loaded], ref.activations[loaded], atol=1e-4)
 
 
 def test_p10_auto_is_exact():
@@ -174,3 +178,136 @@ def test_bad_solver_names():
         solve_static_optimization(prob, "activation:p=2 reserves", solver="linprog", progress=False)
     with pytest.raises(DataError, match="expected a StaticOptimizationProblem"):
         solve_static_optimization(np.zeros(3), progress=False)
+
+
+# --- the vectorised separable path (bonemech.qp.solvers.solve_separable) -----------------------
+def _decoupled(prob, n_free=2):
+    """The same problem with the first ``n_free`` coordinates crossed by no muscle (as the pelvis
+    residual actuators of an OpenSim model): their reserves form a square block of their own."""
+    R = prob.moment_arms.copy()
+    R[:, :, :n_free] = 0.0
+    tau = prob.tau.copy()
+    tau[:, :n_free] = (np.einsum("krc,kr->kc", prob.actuator_map, np.full((prob.n_frames, prob.n_actuators), 0.3)
+                                 * prob.optimal_force))[:, :n_free]
+    tau[:, n_free:] = (np.einsum("kjc,kj->kc", R, prob.passive + 0.2 * prob.capacity)
+                       + np.einsum("krc,kr->kc", prob.actuator_map, 0.1 * np.ones((prob.n_frames, prob.n_actuators))
+                                   * prob.optimal_force))[:, n_free:]
+    from dataclasses import replace
+
+    return replace(prob, moment_arms=R, tau=tau)
+
+
+@settings(max_examples=10, deadline=None)
+@given(problems)
+def test_newton_p2_matches_daqp_closely(prob):
+    if "daqp" not in available_solvers():
+        pytest.skip("daqp not installed")
+    ref = solve_static_optimization(prob, "activation:p=2 reserves", "daqp", progress=False)
+    res = solve_static_optimization(prob, "activation:p=2 reserves", "auto", progress=False)
+    _check_solution(prob, res)
+    assert (res.solver == "newton").all()
+    np.testing.assert_allclose(res.activations, ref.activations, atol=1e-7)
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-9, atol=1e-14)
+    B, c = prob.equality()
+    X = np.hstack([res.activations, res.reserve_controls])
+    assert np.abs(np.einsum("kcn,kn->kc", B, X) - c).max() <= 1e-9 * max(1.0, np.abs(c).max())
+
+
+def test_coarse_to_fine_frames_match_per_frame_solver():
+    # enough frames for the coarse-to-fine warm start (every 2^L-th frame first)
+    prob = random_problem(300, 40, 8, seed=11, reserve_bound=5.0)
+    ref = solve_static_optimization(prob, "activation:p=2 reserves", "clarabel", progress=False)
+    res = solve_static_optimization(prob, "activation:p=2 reserves", "newton", progress=False)
+    loop = solve_static_optimization(prob, "activation:p=2 reserves", "newton", progress=False, vectorized=False)
+    _check_solution(prob, res)
+    np.testing.assert_allclose(res.activations, ref.activations, atol=1e-6)
+    np.testing.assert_allclose(res.activations, loop.activations, atol=1e-9)
+
+
+@pytest.mark.parametrize("p", [2.0, 3.0, 10.0])
+def test_square_block_of_residual_actuators(p):
+    from bonemech.qp.solvers import _components
+
+    prob = _decoupled(random_problem(5, 14, 4, seed=2, reserve_bound=50.0))
+    B, _ = prob.equality()
+    blocks, _ = _components(B)
+    assert any(r.size == 1 and k.size == 1 for r, k in blocks)  # each free coordinate with its reserve
+    cost = f"activation:p={p:g} reserves:p={p:g}"
+    ref = solve_static_optimization(prob, cost, "cvxpy", progress=False)
+    res = solve_static_optimization(prob, cost, "auto", progress=False)
+    _check_solution(prob, res)
+    assert (res.solver == "newton").all()
+    np.testing.assert_allclose(res.reserve_controls[:, :2], 0.3, rtol=1e-9)
+    assert (res.cost <= ref.cost * (1 + 1e-9)).all()
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6)
+
+
+@settings(max_examples=6, deadline=None)
+@given(problems, st.sampled_from([3.0, 10.0]))
+def test_interior_point_matches_cvxpy(prob, p):
+    # reserves without bounds (curvature 0 at 0 for p > 2) and, at p = 10, a flat dual map
+    cost = f"activation:p={p:g} reserves:p={p:g}"
+    res = solve_static_optimization(prob, cost, "newton", progress=False)
+    ref = solve_static_optimization(prob, cost, "cvxpy", progress=False)
+    _check_solution(prob, res)
+    assert (res.solver == "newton").all()
+    assert (res.cost <= ref.cost * (1 + 1e-9) + 1e-12).all()
+    # Clarabel's absolute gap tolerance (1e-12, on its scaled problem) is coarse for the tiny
+    # costs of p = 10 (1e-11 when every activation is below 0.1): its cost is then the higher one
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6, atol=1e-10)
+    loaded = ref.activations > (0.05 if p == 3 else 0.3)
+    np.testing.assert_allclose(res.activations[loaded], ref.activations[loaded], atol=1e-3 if p == 10 else 1e-4)
+
+
+def test_ipm_and_newton_agree_at_p2():
+    from bonemech.qp.solvers import solve_separable
+
+    prob = random_problem(40, 30, 6, seed=8, reserve_bound=2.0)
+    B, c = prob.equality()
+    F, N = prob.n_frames, prob.n_unknowns
+    args = (B, c, np.ones((F, N)), np.zeros((F, N)), np.full(N, 2.0), prob.lower, prob.upper)
+    xn, _, cn, _ = solve_separable(*args, method="newton")
+    xi, _, ci, _ = solve_separable(*args, method="ipm")
+    assert cn.all() and ci.all()
+    np.testing.assert_allclose(xi, xn, atol=1e-6)
+    assert (xn >= prob.lower).all() and (xn <= prob.upper).all()
+    with pytest.raises(SolverError, match="method must be"):
+        solve_separable(*args, method="simplex")
+
+
+@pytest.mark.parametrize("p", [2.0, 3.0])
+def test_fixed_unknowns(p):
+    # reserve_bound = 0: every reserve fixed at 0 (lo == hi), no interior for a barrier
+    prob = random_problem(4, 16, 3, seed=4, reserve_bound=0.0)
+    cost = f"activation:p={p:g} reserves:p={p:g}"
+    res = solve_static_optimization(prob, cost, "newton", progress=False)
+    ref = solve_static_optimization(prob, cost, "cvxpy", progress=False)
+    _check_solution(prob, res)
+    assert (res.reserve_controls == 0).all()
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6, atol=1e-12)
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.integers(0, 10_000), st.floats(3.0, 20.0))
+def test_infeasible_frames_are_reported_at_p3(seed, factor):
+    prob = random_problem(3, 10, 3, seed=seed, reserve_bound=0.1, infeasible_factor=factor, smooth=False)
+    B, c = prob.equality()
+    res = solve_static_optimization(prob, "activation:p=3 reserves:p=3", "auto", progress=False)
+    for k in range(prob.n_frames):
+        need = _independent_phase_one(B[k], c[k], prob.lower, prob.upper)
+        if need > 1e-3:
+            assert res.status[k] == "infeasible"
+            assert np.isnan(res.activations[k]).all() and np.isnan(res.cost[k])
+        elif res.status[k] == "optimal":
+            assert np.abs(B[k] @ np.r_[res.activations[k], res.reserve_controls[k]] - c[k]).max() <= 1e-6 * max(
+                1.0, np.abs(c[k]).max())
+
+
+def test_auto_picks_newton_for_separable_costs():
+    from bonemech.qp.solve import choose_solver
+
+    prob = random_problem(2, 6, 2)
+    for spec, expect in [("activation:p=2 reserves", "newton"), ("activation:p=3 reserves:p=3", "newton"),
+                         ("minmax reserves:p=1", "linprog")]:
+        terms = parse_cost(spec).terms(prob)
+        assert choose_solver(terms, prob.n_frames, prob.n_unknowns)[0] == expect, spec
