@@ -389,10 +389,18 @@ class BendingCost(Cost):
             raise DataError(f"bending: A must have shape (n_frames, n_terms, n_muscles) = "
                             f"({F}, T, {M}), found {self.A.shape}")
         s = np.sqrt(self.weight)
-        WA = np.einsum("st,ktm->ksm", self.W, self.A)
+        W = self.W
+        off = W - np.diag(np.diag(W))
+        if not off.any():  # diagonal (the usual case, identity by default): scale rows, no product
+            d = np.diag(W)
+            WA = self.A if np.all(d == 1.0) else self.A * d[None, :, None]
+            Wb = self.b if np.all(d == 1.0) else self.b * d[None, :]
+        else:
+            WA = np.einsum("st,ktm->ksm", W, self.A)
+            Wb = np.einsum("st,kt->ks", W, self.b)
         G = np.zeros((F, WA.shape[1], N))
         G[:, :, :M] = s * WA * problem.capacity[:, None, :]
-        h = s * (np.einsum("ksm,km->ks", WA, problem.passive) + np.einsum("st,kt->ks", self.W, self.b))
+        h = s * (np.einsum("ksm,km->ks", WA, problem.passive) + Wb)
         return [LeastSquaresTerm(G, h)]
 
     @property
