@@ -6,11 +6,15 @@ Three families, chosen from the kinds of primitive terms in the cost
 (:mod:`bonemech.qp.costs`):
 
 - ``"newton"``: the structure-exploiting path for separable strictly convex costs
-  ``sum_i c_i |x_i + d_i|^p_i`` with box bounds and ``C`` equalities ``B x = c``. The KKT
-  conditions give ``x_i(lambda) = clip(g_i((B^T lambda)_i), lo_i, hi_i)`` with ``g_i`` the
-  inverse of ``f_i'``; the multipliers ``lambda`` (C,) maximise the concave dual function, which
-  is done by a damped semismooth Newton method (Armijo backtracking on the dual), vectorised
-  over frames. Frames that do not converge go to a generic solver.
+  ``sum_i c_i |x_i + d_i|^p_i`` with box bounds and ``C`` equalities ``B x = c``, vectorised over
+  frames (:func:`solve_separable`). The rows and unknowns first split into the independent blocks
+  of the sparsity pattern of ``B`` (OpenSim's pelvis residual actuators form a square block no
+  muscle enters, solved directly). At p = 2 the KKT map ``x(lambda) = clip(B^T lambda / (2 c) - d)``
+  is piecewise linear and a semismooth Newton method on the concave dual with an exact line
+  search reaches the KKT point in a few steps, frames taken coarse-to-fine in time so that each
+  starts from its solved neighbours' multipliers. For other exponents a primal-dual interior point
+  method (merit line search, so it converges however flat ``x^10`` is) followed by an active-set
+  crossover to the KKT point. Frames that do not converge go to a generic solver.
 - per-frame quadratic programs through qpsolvers (``osqp``, ``clarabel``, ``daqp``,
   ``proxsuite``, ``quadprog``, ``highs``, ... as installed), linear programs through
   ``scipy.optimize.linprog`` (HiGHS) as ``"linprog"``, and general convex costs through
@@ -131,27 +135,6 @@ def separable_form(terms, n_frames: int, n_unknowns: int):
 
 
 # --- the structure-exploiting path for separable costs -----------------------------------------
-def _primal(y, coef, shift, p, lo, hi):
-    """x(y) = clip(g(y)) and dx/dy (0 where clipped); all (F, N)."""
-    cp_ = coef * p
-    ay = np.abs(y) / cp_
-    inv = 1.0 / (p - 1.0)
-    mag = ay ** inv
-    xu = -shift + np.sign(y) * mag
-    x = np.clip(xu, lo, hi)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # d/dy (|y|/cp)^(1/(p-1)) = inv * (|y|/cp)^(inv-1) / cp ; infinite at y = 0 when p > 2
-        dx = inv * ay ** (inv - 1.0) / cp_
-    dx = np.where(np.isfinite(dx), dx, 1e300)
-    free = (xu > lo) & (xu < hi)
-    return x, np.where(free, np.minimum(dx, 1e12 * (1.0 / cp_ + 1.0)), 0.0)
-
-
-def _dual(x, lam, coef, shift, p, B, c):
-    f = np.sum(coef * np.abs(x + shift) ** p, axis=1)
-    return f + np.einsum("kc,kc->k", lam, c - np.einsum("kcn,kn->kc", B, x))
-
-
 def _mv(A, v):
     """Batched matrix-vector product (F, m, n) @ (F, n) -> (F, m)."""
     return (A @ v[..., None])[..., 0]
@@ -435,7 +418,8 @@ def _power_derivatives(x, coef, shift, p):
     return g, np.where(np.isfinite(H), H, 1e300)
 
 
-def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-13, rd_tol=1e-10, max_iter=200):
+def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, x_start=None, margin_rel=0.1, gap_tol=1e-13,
+                   rd_tol=1e-10, max_iter=200):
     """Primal-dual interior-point method on a separable block, vectorised over ``frames``.
 
     Each iteration solves the primal-dual Newton system of the barrier problem at
@@ -445,7 +429,9 @@ def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-
     so every frame converges however nonlinear ``f`` is (p = 10, where the dual map
     ``x(y) ~ y^(1/9)`` defeats Newton on the dual). Stops when ``max|B x - c| <= tol_abs``, the
     stationarity residual is below 1e-10 of the gradient scale and the duality gap is below
-    ``gap_tol`` of the cost. Returns ``(x, lam, converged, iterations)`` for ``frames``.
+    ``gap_tol`` of the cost. ``x_start`` (len(frames), N), e.g. the p = 2 solution, is the starting
+    point where finite (pushed ``margin_rel`` of the box width inside); elsewhere the start is
+    the unbounded p = 2 point. Returns ``(x, lam, converged, iterations)`` for ``frames``.
     """
     n, N = frames.size, B.shape[2]
     Bf, cf, tolf = _take(B, frames), c[frames], tol_abs[frames]
@@ -461,7 +447,12 @@ def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-
     lam = _unbounded_multipliers(Bf, cf, w2, shf, gram, rowfull, every)
     x = _vm(lam, Bf) / w2 - shf
     width = np.where(flo & fhi, hi_ - lo_, np.inf)
-    margin = np.where(np.isfinite(width), 0.1 * width, 0.1 * np.maximum(1.0, np.abs(np.where(flo, lo_, hi_))))
+    rel = np.full((n, 1), 0.1)
+    if x_start is not None:
+        good = np.isfinite(x_start).all(axis=1)
+        x[good] = x_start[good]
+        rel[good] = margin_rel
+    margin = rel * np.where(np.isfinite(width), width, np.maximum(1.0, np.abs(np.where(flo, lo_, hi_))))
     x = np.clip(x, np.where(flo, lo_ + margin, -np.inf), np.where(fhi, hi_ - margin, np.inf))
     g, _ = _power_derivatives(x, cof, shf, p)
     z0 = np.maximum(np.abs(g).mean(axis=1, keepdims=True), 1e-300)
@@ -576,6 +567,66 @@ def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, gap_tol=1e-
     return np.clip(x, lo, hi), lam, conv, it
 
 
+def _active_set_polish(B, c, coef, shift, p, lo, hi, tol_abs, x, lam, max_iter=8, active_tol=1e-7, rounds=4):
+    """Crossover from an interior point answer to the KKT point: fix the unknowns the interior
+    point method left at a bound (within ``active_tol`` of the box width, with a multiplier of the
+    right sign), take Newton steps on the others for ``min f s.t. B x = c`` (smooth there), move
+    free unknowns that leave the box to their bound (and release bound ones whose multiplier has
+    the wrong sign) for a few rounds, and keep a frame only when the result is KKT-exact: free
+    unknowns inside the box, the bound multipliers ``z = f'(x) - B^T lambda`` of the right sign,
+    stationarity and ``B x = c`` to round-off. This resolves the unknowns the cost barely
+    determines (an activation of 0.05 weighs 1e-13 at p = 10), which an interior point method
+    leaves wherever its tolerances stop it. Returns ``(x, lam, exact)``."""
+    n, N = x.shape
+    flo, fhi = np.isfinite(lo), np.isfinite(hi)
+    width = np.where(flo & fhi, hi - lo, 1.0)
+    g, _ = _power_derivatives(x, coef, shift, p)
+    z = g - _vm(lam, B)
+    at_lo = flo & (x - lo <= active_tol * width) & (z >= 0)
+    at_hi = fhi & (hi - x <= active_tol * width) & (z <= 0)
+    xa = np.where(at_lo, lo, np.where(at_hi, hi, x))
+    la = np.array(lam, dtype=float, copy=True)
+    exact = np.zeros(n, dtype=bool)
+    todo = np.arange(n)
+    with np.errstate(all="ignore"):
+        for _ in range(rounds):
+            Bt_, ct, cft, sht, lt, xt = _take(B, todo), c[todo], coef[todo], shift[todo], la[todo], xa[todo]
+            free = ~(at_lo[todo] | at_hi[todo])
+            gram = _Gram(Bt_)
+            every = np.arange(todo.size)
+            for _ in range(max_iter):
+                g, H = _power_derivatives(xt, cft, sht, p)
+                rp = ct - _mv(Bt_, xt)
+                rd = np.where(free, g - _vm(lt, Bt_), 0.0)
+                Si = np.where(free, 1.0 / np.maximum(H, 1e-300), 0.0)
+                J = gram(Si, every)
+                dl = _solve(_regularize(J, np.diagonal(J, axis1=1, axis2=2).copy()), rp + _mv(Bt_, Si * rd))
+                dx = Si * (_vm(dl, Bt_) - rd)
+                ok = np.isfinite(dx).all(axis=1) & np.isfinite(dl).all(axis=1)
+                xt = np.where(ok[:, None], xt + dx, xt)
+                lt = np.where(ok[:, None], lt + dl, lt)
+            g, _ = _power_derivatives(xt, cft, sht, p)
+            y = _vm(lt, Bt_)
+            zt = g - y
+            dscale = np.maximum(np.maximum(np.abs(g).max(axis=1), np.abs(y).max(axis=1)), 1e-300)[:, None]
+            lo_t, hi_t = at_lo[todo], at_hi[todo]
+            out_lo = free & flo & (xt < lo)
+            out_hi = free & fhi & (xt > hi)
+            wrong_lo = lo_t & (zt < -1e-12 * dscale)
+            wrong_hi = hi_t & (zt > 1e-12 * dscale)
+            ex = (np.isfinite(xt).all(axis=1) & (np.abs(ct - _mv(Bt_, xt)).max(axis=1) <= tol_abs[todo])
+                  & (np.where(free, np.abs(zt), 0.0).max(axis=1) <= 1e-12 * dscale[:, 0])
+                  & ~(out_lo | out_hi | wrong_lo | wrong_hi).any(axis=1))
+            xa[todo], la[todo], exact[todo] = xt, lt, ex
+            at_lo[todo] = (lo_t & ~wrong_lo) | out_lo
+            at_hi[todo] = (hi_t & ~wrong_hi) | out_hi
+            xa[todo] = np.where(at_lo[todo], lo, np.where(at_hi[todo], hi, np.clip(xt, lo, hi)))
+            todo = todo[~ex]
+            if not todo.size:
+                break
+    return np.where(exact[:, None], xa, x), np.where(exact[:, None], la, lam), exact
+
+
 def _square_block(B, c, coef, shift, p, lo, hi, tol_abs):
     """A block with as many unknowns as rows (e.g. pelvis residual actuators that no muscle
     crosses): the equalities alone fix ``x``. Returns ``(x, lam, converged)``; frames whose unique
@@ -591,7 +642,8 @@ def _square_block(B, c, coef, shift, p, lo, hi, tol_abs):
     return np.where(ok[:, None], xc, 0.0), np.where(ok[:, None], lam, 0.0), ok
 
 
-def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_iter=60, method="auto"):
+def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_iter=60, method="auto",
+                    polish=True):
     """Solve ``min sum_i c_i |x_i + d_i|^p_i  s.t.  B x = c, lo <= x <= hi`` for all frames at once.
 
     The unknowns and rows first split into independent blocks of the union sparsity pattern of
@@ -671,6 +723,7 @@ def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_i
             sq = _square_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs)
             if sq is not None:
                 xb, lb, okb = sq
+        sq_ok = okb.copy()
         todo = np.flatnonzero(~okb)
         if todo.size:
             if (pb == 2).all() and method != "ipm":
@@ -685,6 +738,23 @@ def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_i
                 xi, li, ci, it = _barrier_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs, todo)
                 xb[todo], lb[todo], okb[todo] = xi, li, ci
                 iters = max(iters, it)
+                todo = todo[~ci]
+            if todo.size:
+                # once more from the p = 2 answer (fast and exact): feasible, with a sensible active
+                # set and multiplier scale, which keeps the interior point method well conditioned
+                # where the default start let it pin unknowns to bounds too early
+                x0, _, c0, _ = _quadratic_block(Bb[todo], cb[todo], 2.0 * cof[todo], shf[todo], lob, hib,
+                                                tol_abs[todo], None, max_iter)
+                x0[~c0] = np.nan
+                if c0.any():
+                    xi, li, ci, it = _barrier_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs, todo, x_start=x0)
+                    xb[todo[ci]], lb[todo[ci]], okb[todo[ci]] = xi[ci], li[ci], True
+                    iters = max(iters, it)
+        polished = ~sq_ok & okb  # the square block's answer is exact already
+        if not (pb == 2).all() and polished.any() and polish:
+            k = np.flatnonzero(polished)
+            xb[k], lb[k], _ = _active_set_polish(_take(Bb, k), cb[k], cof[k], shf[k], pb, lob, hib, tol_abs[k],
+                                                 xb[k], lb[k])
         x[:, cols], lam[:, rows] = xb, lb
         conv &= okb
     return x, lam, conv, iters

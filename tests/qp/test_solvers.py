@@ -31,6 +31,30 @@ def _check_solution(prob, res):
     assert np.allclose(res.forces, Fm)
 
 
+def _kkt_residual(prob, res, p):
+    """Independent optimality certificate for sum |x|^p (unit weights) under B x = c and
+    box bounds: the multipliers lambda fitted on the free variables must make the reduced
+    gradient vanish there and point outwards at every bound (relative to the gradient's size)."""
+    x = np.concatenate([res.activations, res.reserve_controls], axis=1)
+    lo = np.broadcast_to(prob.lower, x.shape)
+    hi = np.broadcast_to(prob.upper, x.shape)
+    B, c = prob.equality(np.arange(prob.n_frames))
+    worst = 0.0
+    for k in range(prob.n_frames):
+        g = p * np.sign(x[k]) * np.abs(x[k]) ** (p - 1)
+        span = np.maximum(hi[k] - lo[k], 1.0)
+        at_lo = x[k] <= lo[k] + 1e-9 * span
+        at_hi = x[k] >= hi[k] - 1e-9 * span
+        free = ~(at_lo | at_hi)
+        lam, *_ = np.linalg.lstsq(B[k][:, free].T, g[free], rcond=None)
+        red = g - B[k].T @ lam  # reduced gradient: 0 on free variables, >= 0 at lower, <= 0 at upper bounds
+        scale = max(np.abs(g).max(), 1e-300)
+        worst = max(worst, np.abs(red[free]).max(initial=0.0) / scale,
+                    np.maximum(-red[at_lo], 0).max(initial=0.0) / scale,
+                    np.maximum(red[at_hi], 0).max(initial=0.0) / scale)
+    return worst
+
+
 problems = st.builds(lambda seed, M, C, passive: random_problem(4, M, C, seed=seed, passive_scale=passive,
                                                                 smooth=False),
                      st.integers(0, 10_000), st.integers(6, 24), st.integers(2, 6), st.floats(0, 50))
@@ -56,6 +80,8 @@ def test_newton_matches_cvxpy_for_higher_powers(prob, p):
     res = solve_static_optimization(prob, cost, "newton", progress=False)
     _check_solution(prob, res)
     _check_solution(prob, ref)
+    # our answer is a KKT point to round-off (an exact certificate, independent of Clarabel)
+    assert _kkt_residual(prob, res, p) < 1e-8
     # Clarabel stops at an absolute duality gap of 1e-12 (set in solvers._CVXPY_OPTIONS), which
     # is the attainable agreement on tiny costs; the KKT-exact Newton answer may only be better,
     # up to what Clarabel's feasibility tolerance (1e-11 on B x = c) buys it: lambda * 1e-11
@@ -70,6 +96,9 @@ def test_newton_matches_cvxpy_for_higher_powers(prob, p):
 def test_p10_auto_is_exact():
     prob = random_problem(6, 20, 4, seed=3)
     ref = solve_static_optimization(prob, "activation:p=10 reserves", "cvxpy", progress=False)
+    res = solve_static_optimization(prob, "activation:p=10 reserves:p=10", "auto", progress=False)
+    _check_solution(prob, res)
+    assert _kkt_residual(prob, res, 10.0) < 1e-8
     res = solve_static_optimization(prob, "activation:p=10 reserves", "auto", progress=False)
     _check_solution(prob, res)
     np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-6)
