@@ -55,16 +55,28 @@ def choose_solver(terms, n_frames: int, n_unknowns: int) -> tuple[str, str]:
     return "cvxpy", "cvxpy"
 
 
-def _describe_infeasible(s, x, problem, scale) -> str:
+def _describe_infeasible(s, x, problem, scale, k) -> str:
+    """Why frame k has no solution: the extra generalized force each short coordinate
+    needs (phase one), and for each of those the muscles that would help it but are
+    already at full activation (or that no muscle acts on it at all)."""
     names = problem.coordinate_names
-    need = [f"{names[i]} {s[i]:+.4g}" for i in np.argsort(-np.abs(s)) if abs(s[i]) > 1e-9 * scale][:6]
+    order = [i for i in np.argsort(-np.abs(s)) if abs(s[i]) > 1e-9 * scale][:6]
+    need = [f"{names[i]} {s[i]:+.4g}" for i in order]
     M = problem.n_muscles
-    at_max = [problem.muscle_names[j] for j in np.flatnonzero(x[:M] >= problem.max_activation - 1e-7)]
-    at_min = [problem.muscle_names[j] for j in np.flatnonzero(x[:M] <= problem.min_activation + 1e-7)]
+    R = problem.moment_arms[k]  # (M, C)
+    at_max = x[:M] >= problem.max_activation - 1e-7
     msg = f"no activations within the bounds produce the moments; extra generalized force needed: {', '.join(need)}"
-    if at_max:
-        msg += f"; muscles at max activation: {', '.join(at_max[:12])}{' ...' if len(at_max) > 12 else ''}"
-    msg += f"; {len(at_min)} muscle(s) at min activation"
+    parts = []
+    for i in order:
+        helps = R[:, i] * np.sign(s[i]) * problem.capacity[k] > 0  # more force from j would reduce the deficit
+        if not helps.any():
+            parts.append(f"{names[i]}: no muscle acts in that direction")
+            continue
+        sat = [problem.muscle_names[j] for j in np.flatnonzero(helps & at_max)]
+        if sat:
+            parts.append(f"{names[i]}: saturated {', '.join(sat[:8])}{' ...' if len(sat) > 8 else ''}")
+    if parts:
+        msg += "; " + "; ".join(parts)
     return msg
 
 
@@ -176,7 +188,7 @@ def solve_static_optimization(
             s, xs = phase_one(B[k], c[k], lo, hi)
             if np.abs(s).sum() > feasibility_tol * scale[k]:
                 status[k], p1[k] = "infeasible", s
-                reason[k] = _describe_infeasible(s, xs, problem, scale[k])
+                reason[k] = _describe_infeasible(s, xs, problem, scale[k], k)
                 used[k] = "phase_one"
             else:
                 still.append(k)
@@ -215,7 +227,7 @@ def solve_static_optimization(
                     s, xs = phase_one(B[k], c[k], lo, hi)
                     p1[k] = s
                     if np.abs(s).sum() > feasibility_tol * scale[k]:
-                        status[k], reason[k] = "infeasible", _describe_infeasible(s, xs, problem, scale[k])
+                        status[k], reason[k] = "infeasible", _describe_infeasible(s, xs, problem, scale[k], k)
                     else:
                         status[k], reason[k] = "solver_failed", why
                     prev = None

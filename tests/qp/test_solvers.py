@@ -165,8 +165,33 @@ def test_infeasible_frame_detail():
     prob = random_problem(2, 8, 2, seed=1, reserve_bound=0.0, infeasible_factor=50.0)
     res = solve_static_optimization(prob, progress=False)
     assert (res.status == "infeasible").all()
-    assert "muscles at max activation" in res.status_reason[0]
     assert np.isnan(res.cost).all()
+    # the reason names, per short coordinate, saturated muscles that would help it
+    for k, reason in enumerate(res.status_reason):
+        assert "saturated" in reason, reason
+        for part in reason.split("; ")[1:]:
+            coord, found, rest = part.partition(": saturated ")
+            if not found:  # "<coord>: no muscle acts in that direction"
+                continue
+            i = prob.coordinate_names.index(coord)
+            sign = np.sign(res.phase_one[k, i])
+            for name in rest.replace(" ...", "").split(", "):
+                j = prob.muscle_names.index(name)
+                assert prob.moment_arms[k, j, i] * sign > 0, (coord, name)
+
+
+def test_infeasible_reason_names_a_coordinate_no_muscle_acts_on():
+    import dataclasses
+
+    prob = random_problem(2, 8, 3, seed=2, reserve_bound=0.0)
+    R = prob.moment_arms.copy()
+    R[:, :, 2] = 0.0  # nothing crosses the third coordinate
+    tau = prob.tau.copy()
+    tau[:, 2] = 5.0
+    prob = dataclasses.replace(prob, moment_arms=R, tau=tau)
+    res = solve_static_optimization(prob, progress=False)
+    assert (res.status == "infeasible").all()
+    assert f"{prob.coordinate_names[2]}: no muscle acts in that direction" in res.status_reason[0]
 
 
 def test_bending_cost_matches_cvxpy():
