@@ -42,7 +42,8 @@ def _kkt_residual(prob, res, p):
     worst = 0.0
     for k in range(prob.n_frames):
         g = p * np.sign(x[k]) * np.abs(x[k]) ** (p - 1)
-        span = np.maximum(hi[k] - lo[k], 1.0)
+        width = hi[k] - lo[k]
+        span = np.where(np.isfinite(width), np.maximum(width, 1.0), 1.0)
         at_lo = x[k] <= lo[k] + 1e-9 * span
         at_hi = x[k] >= hi[k] - 1e-9 * span
         free = ~(at_lo | at_hi)
