@@ -280,7 +280,7 @@ def static_optimization(
     load no chosen bone are determined).
     """
     from bonemech.geometry.paths import muscle_geometry
-    from bonemech.io.actuators import ActuatorSet, read_actuators
+    from bonemech.io.actuators import ActuatorSet, read_actuator_files
     from bonemech.io.external_loads import read_external_loads
     from bonemech.io.motion import read_motion
     from bonemech.mechanics.actuators import actuator_map, enabled_arrays
@@ -296,14 +296,7 @@ def static_optimization(
     tau = inverse_dynamics(m, mo.q, mo.qdot, mo.qddot, time=mo.time, external_loads=el)
     fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds, include_passive=include_passive)
     cols = list(m.unlocked_coordinates)
-    if actuators is None:
-        files: list = []
-    elif isinstance(actuators, (str, Path)):
-        files = [actuators]
-    else:
-        files = list(actuators)
-    acts = [a for f in files for a in read_actuators(f).actuators]
-    aset = ActuatorSet(tuple(acts), name="actuators", path=", ".join(str(f) for f in files) or None)
+    aset = read_actuator_files(actuators) or ActuatorSet((), name="actuators")
     names, fopt, cmin, cmax = enabled_arrays(aset)
     S = actuator_map(m, aset, geo.kinematics)[:, :, cols] if names else None
     mp = m.muscle_parameters
@@ -492,7 +485,7 @@ def _forces_from_file(m: Model, forces, aset, time: np.ndarray):
 
 
 def _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass, time_range):
-    from bonemech.io.actuators import ActuatorSet, read_actuators
+    from bonemech.io.actuators import read_actuator_files
     from bonemech.io.external_loads import read_external_loads
     from bonemech.io.motion import read_motion
     from bonemech.io.storage import read_storage
@@ -504,8 +497,7 @@ def _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass
         forces = fst
     mo = read_motion(m, coordinates, lowpass=lowpass, time_range=time_range, method="analyze")
     el = read_external_loads(external_loads) if external_loads is not None else None
-    files = [actuators] if isinstance(actuators, (str, Path)) else list(actuators or [])
-    aset = ActuatorSet(tuple(a for f in files for a in read_actuators(f).actuators), path=", ".join(map(str, files))) if files else None
+    aset = read_actuator_files(actuators)
     T, AF = _forces_from_file(m, forces, aset, mo.time)
     return m, mo, el, aset, T, AF
 

@@ -403,3 +403,17 @@ def write_actuators(path: str | Path, actuator_set: ActuatorSet) -> Path:
     except OSError as exc:
         raise DataError(f"{p}: cannot write file: {exc}") from None
     return p
+
+
+def read_actuator_files(actuators) -> ActuatorSet | None:
+    """One :class:`ActuatorSet` from a ForceSet file, several files (in order), or an
+    ActuatorSet already read; None stays None."""
+    if actuators is None:
+        return None
+    if isinstance(actuators, ActuatorSet):
+        return actuators
+    files = [actuators] if isinstance(actuators, (str, Path)) else list(actuators)
+    if not files:
+        return None
+    acts = [a for f in files for a in read_actuators(f).actuators]
+    return ActuatorSet(tuple(acts), name="actuators", path=", ".join(str(f) for f in files))

@@ -346,15 +346,9 @@ class CollapseSetup:
 
 
 def _read_actuator_files(actuators):
-    from bonemech.io.actuators import ActuatorSet, read_actuators
+    from bonemech.io.actuators import read_actuator_files
 
-    if actuators is None:
-        return None
-    if hasattr(actuators, "actuators"):
-        return actuators
-    files = [actuators] if isinstance(actuators, (str, Path)) else list(actuators)
-    acts = [a for f in files for a in read_actuators(f).actuators]
-    return ActuatorSet(tuple(acts), name="actuators", path=", ".join(str(f) for f in files) or None)
+    return read_actuator_files(actuators)
 
 
 def collapse_setup(
