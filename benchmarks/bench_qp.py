@@ -4,7 +4,7 @@ Two problems, each solved with OpenSim's cost ``activation:p=P reserves:p=P``:
 
 - random: 1500 frames, 92 muscles, 23 coordinates and 23 weak reserves (moment arms of a few cm,
   capacities up to 3 kN, reserves of 1 N m per unit control);
-- gait2392 (when ``/work/shared/data/opensim/gait2392`` or ``--gait2392 DIR`` exists): the real
+- gait2392 (when ``../shared/data/opensim/gait2392`` or ``--gait2392 DIR`` exists): the real
   static-optimization problem of the subject01 walk, 1500 frames, 92 muscles and 6 pelvis residual
   actuators on 23 coordinates, built by :func:`bonemech.workflows.static_optimization_from_setup`.
 
@@ -30,7 +30,12 @@ from bonemech.qp.solve import solve_static_optimization
 from bonemech.qp.testing import random_problem
 
 OPENSIM_SECONDS_PER_FRAME = 110.0 / 1500
-GAIT2392 = Path("/work/shared/data/opensim/gait2392")
+try:  # the shared reference data beside the repository (or BONEMECH_SHARED_DATA)
+    from _common import shared_data
+
+    GAIT2392 = shared_data() / "opensim" / "gait2392"
+except SystemExit:
+    GAIT2392 = Path("shared-data-not-found")
 
 
 def gait2392_problem(src: Path):
