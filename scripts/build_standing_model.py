@@ -37,6 +37,7 @@ import json
 import sys
 import xml.etree.ElementTree as ET
 from xml.sax.saxutils import escape
+import os
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,8 @@ from bonemech.studies.standing_model import (  # noqa: E402
     GENERIC_HEIGHT, GENERIC_MASS, TRUNK_HEIGHT_FRACTION, WINTER, truncated_cone,
 )
 
-G2392 = Path("/work/shared/data/opensim/gait2392/gait2392_millard2012muscle.osim")
+# the gait2392 model of the shared reference data beside the repository (or BONEMECH_SHARED_DATA)
+G2392 = Path(os.environ.get("BONEMECH_SHARED_DATA", REPO.parent / "shared" / "data")) / "opensim" / "gait2392" / "gait2392_millard2012muscle.osim"
 
 # ---------------------------------------------------------------------------------------- muscles
 # unit -> (Munih & Kralj name, [(gait2392 muscle, share of its F0)], path source, note)
