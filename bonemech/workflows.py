@@ -294,7 +294,14 @@ def static_optimization(
     el = read_external_loads(external_loads) if external_loads is not None else None
     geo = muscle_geometry(m, mo.q, mo.qdot)
     tau = inverse_dynamics(m, mo.q, mo.qdot, mo.qddot, time=mo.time, external_loads=el)
-    fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds, include_passive=include_passive)
+    reachable = bounds == "reachable"
+    if reachable:  # the bounds of frame k depend on the solution of frame k-1: filled in below
+        F0 = np.zeros_like(geo.length)
+        from bonemech.muscle.bounds import ForceBounds
+
+        fb = ForceBounds("reachable", F0, F0.copy(), F0.copy(), F0.copy(), {})
+    else:
+        fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds, include_passive=include_passive)
     cols = list(m.unlocked_coordinates)
     aset = read_actuator_files(actuators) or ActuatorSet((), name="actuators")
     names, fopt, cmin, cmax = enabled_arrays(aset)
@@ -340,6 +347,8 @@ def static_optimization(
             spec += f" reserves:p=2"
         if kinds == {"bending"}:
             spec += " activation:p=2,weight=1e-6"
+    if reachable:
+        problem, fb = _reachable_pass(m, geo, mo, problem, spec, solver, arrays, progress)
     res = solve_static_optimization(problem, spec, solver, progress=progress, arrays=arrays)
     sections = None
     if bone_defs:
@@ -369,6 +378,48 @@ def static_optimization(
         written = written + tuple(write_section_tables(sections, out))
     return StaticOptimizationRun(result=res, problem=problem, bounds=fb, coordinates=problem.coordinate_names,
                                  files=written, sections=sections, spec=spec)
+
+
+def _reachable_pass(m, geo, mo, problem, spec, solver, arrays, progress):
+    """Frame by frame: the forces reachable from the previous frame's solved state
+    within one step (excitation 0 and 1), the QP on that range, the state advanced
+    with the chosen forces. The unknown of each muscle is then the fraction s of its
+    reachable range (F = F_min + s (F_max - F_min), s in [0, 1]); the activations
+    the dynamics reach are kept in ``bounds.extras["activation"]``. A frame without a
+    solution advances with its previous forces clipped to the reachable range."""
+    import dataclasses
+
+    from bonemech.muscle.bounds import ForceBounds, ReachableBounds
+    from bonemech.qp import solve_static_optimization
+
+    mp = m.muscle_parameters
+    rb = ReachableBounds(mp, geo.length, geo.speed, mo.time)
+    state = rb.initial_state()
+    F, M = geo.length.shape
+    out = np.zeros((4, F, M))
+    act = np.zeros((F, M))
+    prev = None
+    zeros, ones = np.zeros(M), np.ones(M)
+    sub_arrays = dict(arrays)
+    for k in range(F):  # sequential by nature: each frame starts from the last one's state
+        pas, cap, fmin, fmax = rb.bounds_at(k, state)
+        out[:, k] = pas, cap, fmin, fmax
+        one = dataclasses.replace(problem.subset([k]), passive=pas[None], capacity=cap[None],
+                                  min_activation=zeros, max_activation=ones)
+        for key in ("bending_A", "bending_b"):
+            if key in arrays:
+                sub_arrays[key] = arrays[key][k : k + 1]
+        r = solve_static_optimization(one, spec, solver, progress=False, arrays=sub_arrays)
+        if r.status[0] == "optimal":
+            force = r.forces[0]
+        else:
+            force = np.clip(prev if prev is not None else fmin, fmin, fmax)
+        state = rb.advance(k, state, force)
+        act[k] = state.activation
+        prev = force
+    fb = ForceBounds("reachable", out[0], out[1], out[2], out[3], {"activation": act})
+    problem = dataclasses.replace(problem, passive=out[0], capacity=out[1], min_activation=zeros, max_activation=ones)
+    return problem, fb
 
 
 def static_optimization_from_setup(setup: str | Path, *, out: str | Path | None = None, solver: str = "auto",
