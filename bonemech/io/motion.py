@@ -44,7 +44,9 @@ class Motion:
         return Motion(self.time[rows], self.q[rows], self.qdot[rows], self.qddot[rows], self.coordinate_names, self.source)
 
 
-def _column_for(storage: Storage, name: str) -> int | None:
+def coordinate_column(storage: Storage, name: str) -> int | None:
+    """Index of the column holding coordinate ``name``: its bare name, ``name/value``
+    or an OpenSim 4 state path ``/jointset/<joint>/<name>/value``; None if absent."""
     for cand in (name, f"{name}/value"):
         if storage.has(cand):
             return storage.index(cand)
@@ -66,7 +68,7 @@ def coordinates_from_storage(model: Model, storage: Storage) -> tuple[np.ndarray
     rot_labels = []
     cols = {}
     for k, c in enumerate(model.coordinates):
-        i = _column_for(storage, c.name)
+        i = coordinate_column(storage, c.name)
         if i is not None:
             cols[k] = i
             if c.is_rotational:

@@ -99,18 +99,9 @@ _GROUP_NAMES = {
 def _pose_from_storage(model: Model, st, time: float | None, src: str, need: Sequence[int]) -> tuple[np.ndarray, float]:
     from bonemech.io.storage import check_rotations_in_degrees
 
-    cols = {}
-    for k, c in enumerate(model.coordinates):
-        for cand in (c.name, f"{c.name}/value"):
-            if st.has(cand):
-                cols[k] = st.index(cand)
-                break
-        else:
-            for i, lab in enumerate(st.labels):
-                parts = [p for p in lab.split("/") if p]
-                if len(parts) >= 2 and parts[-1] == "value" and parts[-2] == c.name:
-                    cols[k] = i
-                    break
+    from bonemech.io.motion import coordinate_column
+
+    cols = {k: i for k, c in enumerate(model.coordinates) if (i := coordinate_column(st, c.name)) is not None}
     missing = [model.coordinate_names[k] for k in need if k not in cols]
     if missing:
         raise DataError(
