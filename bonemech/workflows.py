@@ -571,8 +571,9 @@ def bone_loads_files(
     and actuator forces, e.g. OpenSim's or bonemech's static-optimization
     ``_force.sto``). Writes ``<bone>.csv`` and figures into ``out``."""
     from bonemech.bones.definition import default_bones
-    from bonemech.bones.section_loads import section_loads
+    from bonemech.bones.section_loads import section_loads, stations_array
 
+    stations_array(stations)  # refuse bad stations before the (slower) kinematics
     m, mo, el, aset, T, AF = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass, time_range)
     bone_defs = default_bones(m, list(bones) if bones else None)
     sl = section_loads(m, mo.q, mo.qdot, mo.qddot, mo.time, T, bone_defs, stations=stations, external_loads=el,
