@@ -1,6 +1,5 @@
 """Test helpers for bonemech.muscle: tiny MuscleParameters built in code and the
-Thelen2003Muscle parameters of gait2392 read straight from the .osim file (until
-the lead's importer replaces this)."""
+Thelen2003Muscle parameters of gait2392 through the importer."""
 
 from __future__ import annotations
 
@@ -42,29 +41,8 @@ def tiny_params(n=3, *, model_class="Thelen2003Muscle", **overrides) -> MusclePa
 
 @lru_cache(maxsize=2)
 def gait2392_thelen_params(osim_path: str) -> MuscleParameters:
-    from bonemech.io.xml import parse_xml
-    from bonemech.muscle.curves import curve_parameters_from_xml
+    """The model's muscle parameters, through the importer (whose parameters are
+    checked against OpenSim in tests/io/test_osim.py)."""
+    from bonemech.io.osim import read_osim
 
-    root = parse_xml(Path(osim_path))
-    rows = []
-    for node in root.iter("Thelen2003Muscle"):
-        get = lambda tag, d=None: float(node.findtext(tag)) if node.find(tag) is not None else d
-        cp = curve_parameters_from_xml(node)
-        rows.append(dict(
-            name=node.name,
-            F=get("max_isometric_force"), lo=get("optimal_fiber_length"),
-            ls=get("tendon_slack_length"), al=get("pennation_angle_at_optimal"),
-            vm=get("max_contraction_velocity", 10.0),
-            ta=get("activation_time_constant", 0.015), td=get("deactivation_time_constant", 0.05),
-            amin=get("minimum_activation", 0.01), cp=cp,
-        ))
-    col = lambda k: np.array([r[k] for r in rows], dtype=float)
-    return MuscleParameters(
-        names=tuple(r["name"] for r in rows),
-        model_class=("Thelen2003Muscle",) * len(rows),
-        max_isometric_force=col("F"), optimal_fiber_length=col("lo"),
-        tendon_slack_length=col("ls"), pennation_angle_at_optimal=col("al"),
-        max_contraction_velocity=col("vm"), activation_time_constant=col("ta"),
-        deactivation_time_constant=col("td"), minimum_activation=col("amin"),
-        curve_parameters=tuple(r["cp"] for r in rows),
-    )
+    return read_osim(Path(osim_path)).muscle_parameters
