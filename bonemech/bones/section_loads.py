@@ -365,7 +365,7 @@ def build_context(
     Point/Torque actuator loads (residuals); external loads come from an
     :class:`~bonemech.io.external_loads.ExternalLoads`.
     """
-    from bonemech.geometry.paths import muscle_force_lines, muscle_geometry
+    from bonemech.geometry.paths import muscle_force_lines
     from bonemech.mechanics.body_wrenches import inertial_wrenches
     from bonemech.mechanics.inverse_dynamics import body_motion, external_body_loads
 
@@ -385,8 +385,7 @@ def build_context(
         for b, W, P in actuator_body_loads(model, actuators, kin, actuator_forces, com=bm.com):
             acts[:, b] += W
             point_loads.setdefault(int(b), []).append((W, P))
-    geo = muscle_geometry(model, kin.q, moment_arms=False)
-    lines = muscle_force_lines(model, kin.q, geometry=geo)
+    lines = muscle_force_lines(model, kin.q, kinematics=kin)  # the poses body_motion already computed
     wr = BodyWrenches(inertial, grav, external, np.zeros_like(inertial), acts)
     return BoneContext(model=model, kin=kin, bm=bm, wrenches=wr, lines=lines, point_loads=point_loads)
 

@@ -353,11 +353,21 @@ class ForceLines:
     active: np.ndarray
 
 
-def muscle_force_lines(model: Model, q: np.ndarray, *, geometry: MuscleGeometry | None = None) -> ForceLines:
-    """Points of application and directions of the muscle tensions on each body."""
-    geo = geometry if geometry is not None else muscle_geometry(model, q, moment_arms=False)
-    pts = geo.points
-    kin = geo.kinematics
+def muscle_force_lines(model: Model, q: np.ndarray, *, geometry: MuscleGeometry | None = None,
+                       kinematics: Kinematics | None = None) -> ForceLines:
+    """Points of application and directions of the muscle tensions on each body.
+
+    Pass ``geometry`` or ``kinematics`` already computed for ``q`` to avoid
+    recomputing the forward kinematics.
+    """
+    if geometry is not None:
+        pts, kin = geometry.points, geometry.kinematics
+    elif kinematics is not None:
+        kin = kinematics
+        pts = path_points(model, kin)
+    else:
+        geo = muscle_geometry(model, q, moment_arms=False)
+        pts, kin = geo.points, geo.kinematics
     table = path_table(model)
     F, P = pts.active.shape
     direction = np.zeros((F, P, 3))
