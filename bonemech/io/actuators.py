@@ -205,37 +205,43 @@ class ActuatorSet:
                 return a
         raise DataError(f"{self.path or 'ActuatorSet'}: no actuator named '{name}'; have {list(self.names)}")
 
+    def _column(self, attr: str, dtype=float) -> np.ndarray:
+        return np.array([getattr(a, attr) for a in self.actuators], dtype=dtype)
+
     @property
     def optimal_force(self) -> np.ndarray:
         """(n_actuators,) optimal forces, N or N m."""
-        return np.array([a.optimal_force for a in self.actuators], dtype=float)
+        return self._column("optimal_force")
 
     @property
     def min_control(self) -> np.ndarray:
         """(n_actuators,) lower control bounds (-inf if unbounded)."""
-        return np.array([a.min_control for a in self.actuators], dtype=float)
+        return self._column("min_control")
 
     @property
     def max_control(self) -> np.ndarray:
         """(n_actuators,) upper control bounds (+inf if unbounded)."""
-        return np.array([a.max_control for a in self.actuators], dtype=float)
+        return self._column("max_control")
 
     @property
     def enabled(self) -> np.ndarray:
         """(n_actuators,) bool."""
-        return np.array([a.enabled for a in self.actuators], dtype=bool)
+        return self._column("enabled", bool)
+
+    def _of_type(self, kind: type) -> list:
+        return [a for a in self.actuators if isinstance(a, kind)]
 
     @property
     def coordinate_actuators(self) -> list[CoordinateActuator]:
-        return [a for a in self.actuators if isinstance(a, CoordinateActuator)]
+        return self._of_type(CoordinateActuator)
 
     @property
     def point_actuators(self) -> list[PointActuator]:
-        return [a for a in self.actuators if isinstance(a, PointActuator)]
+        return self._of_type(PointActuator)
 
     @property
     def torque_actuators(self) -> list[TorqueActuator]:
-        return [a for a in self.actuators if isinstance(a, TorqueActuator)]
+        return self._of_type(TorqueActuator)
 
 
 # --- reading ---------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from bonemech.errors import DataError
 from bonemech.io.xml import Node, parse_xml
 
 __all__ = [
+    "AnalyzeSetup",
     "StaticOptimizationSetup",
     "InverseDynamicsSetup",
     "JointReactionSetup",
@@ -39,8 +40,8 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class StaticOptimizationSetup:
-    """An AnalyzeTool setup running OpenSim's StaticOptimization.
+class AnalyzeSetup:
+    """The fields every AnalyzeTool setup has, whichever analysis it runs.
 
     Paths are absolute; optional inputs are ``None`` when the file leaves them empty.
     ``initial_time``/``final_time`` in s (``None`` if absent: use the data range).
@@ -59,14 +60,21 @@ class StaticOptimizationSetup:
     final_time: float | None
     step_interval: int
     in_degrees: bool
+    lowpass_cutoff_frequency_for_coordinates: float
+    results_directory: str
+    output_precision: int | None
+
+
+@dataclass(frozen=True)
+class StaticOptimizationSetup(AnalyzeSetup):
+    """An AnalyzeTool setup running OpenSim's StaticOptimization (fields of :class:`AnalyzeSetup`
+    and the analysis' own)."""
+
     use_model_force_set: bool
     activation_exponent: float
     use_muscle_physiology: bool
     convergence_criterion: float
     max_iterations: int
-    lowpass_cutoff_frequency_for_coordinates: float
-    results_directory: str
-    output_precision: int | None
     start_time: float = -math.inf
     end_time: float = math.inf
     solve_for_equilibrium_for_auxiliary_states: bool = False
@@ -173,33 +181,18 @@ class InverseDynamicsSetup:
 
 
 @dataclass(frozen=True)
-class JointReactionSetup:
-    """An AnalyzeTool setup running OpenSim's JointReaction analysis.
+class JointReactionSetup(AnalyzeSetup):
+    """An AnalyzeTool setup running OpenSim's JointReaction analysis (fields of
+    :class:`AnalyzeSetup` and the analysis' own).
 
     ``on_body`` and ``in_frame`` have one entry per joint (a single entry in the file
     is repeated for every joint, as OpenSim does), unless ``joint_names`` is ``("ALL",)``.
     """
 
-    setup_file: str
-    name: str
-    model_file: str
-    force_set_files: tuple[str, ...]
-    replace_force_set: bool
-    coordinates_file: str | None
-    speeds_file: str | None
-    states_file: str | None
-    external_loads_file: str | None
-    initial_time: float | None
-    final_time: float | None
-    step_interval: int
-    in_degrees: bool
     forces_file: str | None
     joint_names: tuple[str, ...]
     on_body: tuple[str, ...]
     in_frame: tuple[str, ...]
-    lowpass_cutoff_frequency_for_coordinates: float
-    results_directory: str
-    output_precision: int | None
 
 
 # --- field readers --------------------------------------------------------------------------
