@@ -12,10 +12,42 @@ import numpy as np
 
 from bonemech.errors import DataError, InfeasibleFrameError
 
-__all__ = ["StaticOptimizationResult", "STATUSES", "omitted_frames_header", "omitted_times", "OMITTED_KEY"]
+__all__ = ["FrameSolution", "StaticOptimizationResult", "STATUSES", "omitted_frames_header", "omitted_times", "OMITTED_KEY"]
 
 #: ``"interrupted"``: the run was stopped before the frame was solved (a partial result)
 STATUSES = ("optimal", "infeasible", "solver_failed", "interrupted")
+
+
+@dataclass(frozen=True)
+class FrameSolution:
+    """What a registered solver (:mod:`bonemech.qp.solvers`) returns for one frame.
+
+    Attributes
+    ----------
+    status : {"optimal", "failed"}
+        ``"failed"``: the solver found no solution (the caller tells an infeasible frame from a
+        failure with phase one).
+    reason : str
+        Empty when optimal; else the solver's own message, prefixed with its name.
+    x : ndarray, shape (N,), or None
+        The unknowns ``[a; e]`` (None when failed).
+    duals : ndarray, shape (C,), or None
+        Multipliers of the equilibrium ``B x = c`` with ``grad f(x) = B^T duals`` on the unknowns
+        off their bounds; None when failed or when the solver does not report them.
+    """
+
+    status: str
+    reason: str = ""
+    x: np.ndarray | None = None
+    duals: np.ndarray | None = None
+
+    @classmethod
+    def optimal(cls, x, duals=None) -> "FrameSolution":
+        return cls("optimal", "", x, duals)
+
+    @classmethod
+    def failed(cls, reason: str) -> "FrameSolution":
+        return cls("failed", reason, None, None)
 
 
 #: header key listing, in full precision, the times of the frames a result file leaves out

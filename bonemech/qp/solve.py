@@ -11,8 +11,7 @@ from bonemech.errors import DataError, SolverError
 from bonemech.qp.costs import Cost, parse_cost, terms_value
 from bonemech.qp.problem import StaticOptimizationProblem
 from bonemech.qp.results import StaticOptimizationResult
-from bonemech.qp.solvers import (CvxpyFrameSolver, build_standard_qp, check_solver, phase_one,
-                                 separable_form, solve_separable, solve_standard_qp, term_family)
+from bonemech.qp.solvers import check_solver, get_solver, phase_one, separable_form, term_family
 
 __all__ = ["solve_static_optimization", "choose_solver", "DEFAULT_QP_SOLVER", "result_from_unknowns",
            "describe_infeasible"]
@@ -199,21 +198,10 @@ def solve_static_optimization(
         primary = solver
         if fallback == primary and primary not in ("cvxpy", "linprog"):
             fallback = "clarabel"  # a second exact QP backend (a no-op when primary is clarabel)
-    family = term_family(terms)
-    if primary == "newton":
-        sep = separable_form(terms, F, N)
-        if sep is None:
-            raise SolverError("solver 'newton' needs a separable, strictly convex cost (every activation "
-                              "and control in exactly one power term with p > 1, e.g. 'activation:p=2 "
-                              "reserves'); found " + repr(cost) + "; use solver='auto'")
-    elif primary == "linprog" and family != "linear":
-        raise SolverError(f"solver 'linprog' needs a linear cost (minmax, p=1 terms); found {cost!r}; "
-                          f"use solver='auto' or a QP solver")
-    elif primary not in ("cvxpy", "newton") and family not in ("linear", "quadratic") and not (
-            family == "separable_candidate" and all(t.p == 2 for t in terms)):
-        raise SolverError(f"solver {primary!r} solves quadratic programs, but the cost {cost!r} has "
-                          f"non-quadratic terms (p > 2); use solver='cvxpy', 'newton' or 'auto'")
-
+    entry = get_solver(primary, check=False)
+    why_not = entry.refuse(primary, terms, F, N, cost)
+    if why_not is not None:
+        raise SolverError(why_not)
     X = np.full((F, N), np.nan)
     status = np.full(F, "optimal", dtype=object)
     reason = np.full(F, "", dtype=object)
@@ -223,20 +211,11 @@ def solve_static_optimization(
     status[invalid], reason[invalid], used[invalid] = "infeasible", problem.frame_errors[invalid], "none"
     todo = np.flatnonzero(~invalid)
 
-    if primary == "newton":
-        coef, shift, p = sep
-        # at p = 2 the frames Newton does not finish (infeasible ones, mostly) go to phase one and
-        # the active-set QP fallback below rather than to the interior point method
-        method = "newton" if (p == 2).all() else "auto"
-        if vectorized:
-            x, lam, conv, _ = solve_separable(B, c, coef, shift, p, lo, hi, tol=tol, method=method)
-        else:
-            x, lam, conv = np.empty((F, N)), np.empty((F, C)), np.zeros(F, bool)
-            for k in range(F):
-                sl = slice(k, k + 1)
-                xk, lk, ck, _ = solve_separable(B[sl], c[sl], coef[sl], shift[sl], p, lo, hi, tol=tol,
-                                                method=method)
-                x[k], lam[k], conv[k] = xk[0], lk[0], ck[0]
+    if entry.batched:
+        sols = entry.make(terms, B, c, lo, hi, tol=tol, vectorized=vectorized)()
+        conv = np.array([sol.status == "optimal" for sol in sols], dtype=bool)
+        x = np.array([sol.x if sol.status == "optimal" else np.full(N, np.nan) for sol in sols],
+                     dtype=float).reshape(F, N)
         conv &= ~invalid & np.isfinite(x).all(axis=1)
         X[conv] = x[conv]
         todo = np.flatnonzero(~conv & ~invalid)
@@ -257,7 +236,8 @@ def solve_static_optimization(
         todo = np.asarray(still, dtype=int)
 
     if todo.size:
-        cvx = CvxpyFrameSolver(terms, C, N, lo, hi) if primary == "cvxpy" else None
+        solve_frame = get_solver(primary, check=False).make(terms, B, c, lo, hi, tol=tol, vectorized=vectorized)
+        solve_fallback = None
         bar = None
         if progress and todo.size > 100:
             from rich.progress import Progress
@@ -271,10 +251,8 @@ def solve_static_optimization(
             for done_upto, k in enumerate(todo):
                 init = prev if warm_start else None
                 try:
-                    if cvx is not None:
-                        xk, why = cvx.solve(k, B[k], c[k], init)
-                    else:
-                        xk, why = solve_standard_qp(build_standard_qp(terms, k, B[k], c[k], lo, hi), primary, init)
+                    sol = solve_frame(k, init)
+                    xk, why = sol.x, sol.reason
                 except (SolverError, ValueError, ArithmeticError) as exc:  # one bad frame never stops the run
                     xk, why = None, f"{primary}: {exc}"
                 if xk is not None and not np.isfinite(xk).all():
@@ -287,7 +265,11 @@ def solve_static_optimization(
                 if xk is None and fallback not in (primary, "cvxpy"):
                     # a second exact backend before giving the frame up
                     try:
-                        xk2, why2 = solve_standard_qp(build_standard_qp(terms, k, B[k], c[k], lo, hi), fallback)
+                        if solve_fallback is None:
+                            solve_fallback = get_solver(fallback, check=False).make(terms, B, c, lo, hi, tol=tol,
+                                                                       vectorized=vectorized)
+                        sol2 = solve_fallback(k, None)
+                        xk2, why2 = sol2.x, sol2.reason
                     except (SolverError, ValueError, ArithmeticError) as exc:
                         xk2, why2 = None, f"{fallback}: {exc}"
                     if xk2 is not None and np.isfinite(xk2).all() and np.abs(B[k] @ np.clip(xk2, lo, hi) - c[k]).max() <= 1e-6 * scale[k]:

@@ -1,83 +1,100 @@
-"""Solvers for the per-frame static-optimization problem.
+"""The solver registry of static optimization, and the public solver functions.
 
 Shapes: ``F`` frames, ``C`` equality rows (coordinates), ``N`` unknowns ``x = [a; e]``.
 
-Three families, chosen from the kinds of primitive terms in the cost
-(:mod:`bonemech.qp.costs`):
+The algorithms live in two modules:
 
-- ``"newton"``: the structure-exploiting path for separable strictly convex costs
-  ``sum_i c_i |x_i + d_i|^p_i`` with box bounds and ``C`` equalities ``B x = c``, vectorised over
-  frames (:func:`solve_separable`). The rows and unknowns first split into the independent blocks
-  of the sparsity pattern of ``B`` (OpenSim's pelvis residual actuators form a square block no
-  muscle enters, solved directly). At p = 2 the KKT map ``x(lambda) = clip(B^T lambda / (2 c) - d)``
-  is piecewise linear and a semismooth Newton method on the concave dual with an exact line
-  search reaches the KKT point in a few steps, frames taken coarse-to-fine in time so that each
-  starts from its solved neighbours' multipliers. For other exponents a primal-dual interior point
-  method (merit line search, so it converges however flat ``x^10`` is) followed by an active-set
-  crossover to the KKT point. Frames that do not converge go to a generic solver.
-- per-frame quadratic programs through qpsolvers (``osqp``, ``clarabel``, ``daqp``,
-  ``proxsuite``, ``quadprog``, ``highs``, ... as installed), linear programs through
-  ``scipy.optimize.linprog`` (HiGHS) as ``"linprog"``, and general convex costs through
-  ``"cvxpy"`` (Clarabel), built once with parameters and re-solved per frame.
-- :func:`phase_one`: the L1-minimal extra generalized force a frame would need, a linear
-  program that tells an infeasible frame from a solver failure.
+- :mod:`bonemech.qp.separable`: the vectorised solver for separable strictly convex costs
+  (semismooth Newton at p = 2, an interior-point method otherwise), all frames at once;
+- :mod:`bonemech.qp.backends`: per-frame adapters to qpsolvers' backends, scipy's HiGHS
+  (``"linprog"``), cvxpy, and the phase-one linear program.
+
+Their public names are importable from here too.
+
+The registry
+------------
+:data:`SOLVERS` maps each name usable as ``solve_static_optimization(..., solver=name)`` to a
+:class:`Solver`. :func:`bonemech.qp.solve.solve_static_optimization` looks the name up here and
+dispatches through the entry; :func:`available_solvers` and :func:`check_solver` read it.
+
+The contract of an entry (a :class:`Solver`):
+
+``name``
+    The ``solver=`` name.
+``refuse(name, terms, n_frames, n_unknowns, cost) -> str | None``
+    Why the entry cannot solve this cost (a whole sentence naming ``name`` and ``cost`` and
+    saying what to use instead), or None when it can. ``terms`` are the cost's primitive terms
+    (:mod:`bonemech.qp.costs`); the caller raises :class:`~bonemech.errors.SolverError` with it.
+``make(terms, B, c, lo, hi, *, tol, vectorized)``
+    Prepares the solver on the whole problem: ``B`` (F, C, N), ``c`` (F, C), bounds ``lo, hi``
+    (N,). It returns a callable:
+
+    - ``batched=False``: ``solve(k, init) -> FrameSolution`` for frame ``k``, with ``init`` (N,)
+      the previous frame's solution or None (a warm start the solver may ignore);
+    - ``batched=True``: ``solve() -> list[FrameSolution]``, one per frame, all frames at once.
+
+    Each frame's answer is a :class:`~bonemech.qp.results.FrameSolution` (status ``"optimal"``
+    or ``"failed"``, reason, ``x`` (N,), ``duals`` (C,) with ``grad f(x) = B^T duals``). A solver
+    reports failure rather than raising for one bad frame; the caller checks every ``x`` for
+    finiteness and equilibrium, clips it to the bounds and sends failed frames to phase one and
+    a fallback solver.
+``batched``
+    As above.
+``package``
+    The package that provides the solver when it is optional (``"qpsolvers"``), else None.
+``summary``
+    One line for listings.
+
+To add a solver, write its ``make`` (and ``refuse``) in this file and call :func:`register_solver`
+below the others; nothing else changes. qpsolvers' backends are registered by name from
+:data:`QPSOLVERS_BACKENDS`; a backend qpsolvers reports as installed but that list does not name
+gets the same entry when first asked for.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from bonemech.errors import SolverError
+from bonemech.qp.backends import (CvxpyFrameSolver, StandardQP, build_standard_qp, phase_one,
+                                  solve_standard_frame, solve_standard_qp)
 from bonemech.qp.costs import LeastSquaresTerm, MaxTerm, PowerTerm
+from bonemech.qp.results import FrameSolution
+from bonemech.qp.separable import separable_form, solve_quadratic_frame, solve_separable
 
 __all__ = [
     "available_solvers", "check_solver", "separable_form", "solve_separable", "StandardQP",
     "build_standard_qp", "solve_standard_qp", "CvxpyFrameSolver", "phase_one", "term_family",
+    "solve_quadratic_frame", "FrameSolution", "Solver", "SOLVERS", "register_solver", "get_solver",
+    "QPSOLVERS_BACKENDS",
 ]
 
-#: bonemech's own solver names beside qpsolvers'
-OWN_SOLVERS = ("newton", "cvxpy", "linprog")
-_SPARSE_SOLVERS = {"clarabel", "highs", "osqp", "scs", "piqp", "mosek", "gurobi", "ecos"}
-# tight tolerances for the iterative solvers, so that they agree with the active-set ones
-_SOLVER_OPTIONS = {
-    "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True, verbose=False),
-    "scs": dict(eps_abs=1e-9, eps_rel=1e-9, max_iters=200000, verbose=False),
-    "clarabel": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, verbose=False),
-    "proxsuite": dict(eps_abs=1e-10, eps_rel=0, verbose=False),
-}
+
+@dataclass(frozen=True)
+class Solver:
+    """One entry of :data:`SOLVERS`; the contract is in the module docstring."""
+
+    name: str
+    make: Callable
+    refuse: Callable
+    batched: bool = False
+    package: str | None = None
+    summary: str = ""
 
 
-_CVXPY_OPTIONS = {"CLARABEL": dict(tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-11)}
+#: every solver by name, in registration order (bonemech's own first)
+SOLVERS: dict[str, Solver] = {}
 
 
-def available_solvers() -> list[str]:
-    """Names usable as ``solver=``: bonemech's own and qpsolvers' installed backends."""
-    import qpsolvers
-
-    return [*OWN_SOLVERS, *qpsolvers.available_solvers]
-
-
-def check_solver(name: str) -> str:
-    """Return ``name`` if usable, else raise :class:`SolverError` listing the available ones."""
-    if not isinstance(name, str):
-        raise SolverError(f"solver: expected a solver name (str), found {type(name).__name__}")
-    if name == "auto" or name in OWN_SOLVERS:
-        return name  # without importing qpsolvers and its backends (slow)
-    import qpsolvers
-
-    avail = available_solvers()
-    if name == "auto" or name in avail:
-        return name
-    if name in qpsolvers.solvers.__dict__.get("__all__", ()) or name in (
-            "proxsuite", "quadprog", "highs", "piqp", "qpoases", "qpalm", "cvxopt", "ecos", "gurobi",
-            "mosek", "hpipm", "qpswift", "scs", "osqp", "clarabel", "daqp"):
-        hint = f"it is not installed; install it with `pip install qpsolvers[{name}]` (or `pip install {name}`)"
-    else:
-        hint = "it is not a known solver name"
-    raise SolverError(f"solver: {name!r} is not available ({hint}); available: {['auto', *avail]}")
+def register_solver(entry: Solver) -> Solver:
+    """Add ``entry`` to :data:`SOLVERS` under ``entry.name`` (replacing one of that name)."""
+    if not isinstance(entry, Solver):
+        raise SolverError(f"register_solver: expected a Solver, found {type(entry).__name__}")
+    SOLVERS[entry.name] = entry
+    return entry
 
 
 # --- classification of the cost ----------------------------------------------------------------
@@ -99,995 +116,144 @@ def term_family(terms) -> str:
     return "convex"
 
 
-def separable_form(terms, n_frames: int, n_unknowns: int):
-    """Merge power terms into one ``c_i |x_i + d_i|^p_i`` per unknown.
-
-    Returns
-    -------
-    (coef (F, N), shift (F, N), p (N,)) or None
-        None when a term is not a power, when two different powers (or non-quadratic powers)
-        act on the same unknown, or when some unknown has no strictly positive coefficient (the
-        Newton path needs strict convexity in every unknown).
-    """
-    coef = np.zeros((n_frames, n_unknowns))
-    shift = np.zeros((n_frames, n_unknowns))
-    p = np.zeros(n_unknowns)
-    for t in terms:
-        if not isinstance(t, PowerTerm) or t.p <= 1:
-            return None
-        used = (t.coef > 0).any(axis=0)
-        clash = used & (p > 0)
-        if clash.any():
-            if t.p != 2 or (p[clash] != 2).any():
-                return None
-            # sum of quadratics: c1 (x + d1)^2 + c2 (x + d2)^2 = (c1 + c2)(x + d)^2 + const
-            cs = coef[:, clash] + t.coef[:, clash]
-            shift[:, clash] = np.divide(coef[:, clash] * shift[:, clash] + t.coef[:, clash] * t.shift[:, clash],
-                                        cs, out=np.zeros_like(cs), where=cs > 0)
-            coef[:, clash] = cs
-        new = used & ~clash
-        coef[:, new] = t.coef[:, new]
-        shift[:, new] = t.shift[:, new]
-        p[new] = t.p
-    if (p == 0).any() or (coef <= 0).any():
-        return None
-    return coef, shift, p
+def _is_qp(terms) -> bool:
+    """Whether a standard QP represents the cost (p in {1, 2}, least squares, max terms)."""
+    family = term_family(terms)
+    return family in ("linear", "quadratic") or (family == "separable_candidate"
+                                                 and all(t.p == 2 for t in terms))
 
 
-# --- the structure-exploiting path for separable costs -----------------------------------------
-def _mv(A, v):
-    """Batched matrix-vector product (F, m, n) @ (F, n) -> (F, m)."""
-    return (A @ v[..., None])[..., 0]
+# --- the entries ---------------------------------------------------------------------------------
+def _refuse_newton(name, terms, n_frames, n_unknowns, cost):
+    if separable_form(terms, n_frames, n_unknowns) is None:
+        return ("solver 'newton' needs a separable, strictly convex cost (every activation and control in "
+                "exactly one power term with p > 1, e.g. 'activation:p=2 reserves'); found " + repr(cost)
+                + "; use solver='auto'")
+    return None
 
 
-def _vm(v, A):
-    """Batched vector-matrix product (F, m) @ (F, m, n) -> (F, n), i.e. ``A^T v`` per frame."""
-    return (v[:, None, :] @ A)[:, 0]
-
-
-def _take(A, idx):
-    """``A[idx]`` for a sorted index array, without the copy when it selects every frame."""
-    return A if idx.size == A.shape[0] else A[idx]
-
-
-def _solve(J, r):
-    """Batched ``J^-1 r`` for (n, C, C) and (n, C); frames with a singular ``J`` get NaN."""
-    try:
-        return np.linalg.solve(J, r[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        out = np.full(r.shape, np.nan)
-        for k in range(J.shape[0]):
-            try:
-                out[k] = np.linalg.solve(J[k], r[k])
-            except np.linalg.LinAlgError:
-                pass
-        return out
-
-
-def _inverse(J):
-    """Batched inverse of (n, C, C); frames with a singular ``J`` get NaN."""
-    try:
-        return np.linalg.inv(J)
-    except np.linalg.LinAlgError:
-        out = np.full(J.shape, np.nan)
-        for k in range(J.shape[0]):
-            try:
-                out[k] = np.linalg.inv(J[k])
-            except np.linalg.LinAlgError:
-                pass
-        return out
-
-
-def _components(B):
-    """Blocks of the union sparsity pattern of ``B`` (F, C, N) over frames.
-
-    Returns ``(blocks, lonely)``: a list of ``(rows, cols)`` index arrays whose rows share no
-    unknown with another block's, and the unknowns that appear in no row.
-    """
-    C, N = B.shape[1:]
-    pat = (B != 0).any(axis=0)
-    # connected components of the bipartite graph rows-unknowns (a few dozen nodes: a plain search
-    # rather than importing scipy.sparse.csgraph), labelled in order of their first node
-    label = np.full(C + N, -1)
-    n_labels = 0
-    for start in range(C + N):
-        if label[start] >= 0:
-            continue
-        label[start] = n_labels
-        stack = [start]
-        while stack:
-            v = stack.pop()
-            nbr = C + np.flatnonzero(pat[v]) if v < C else np.flatnonzero(pat[:, v - C])
-            nbr = nbr[label[nbr] < 0]
-            label[nbr] = n_labels
-            stack.extend(nbr.tolist())
-        n_labels += 1
-    blocks = []
-    for lab in np.unique(label[:C]):
-        rows = np.flatnonzero(label[:C] == lab)
-        cols = np.flatnonzero(label[C:] == lab)
-        blocks.append((rows, cols))
-    lonely = np.flatnonzero(~pat.any(axis=0))
-    return blocks, lonely
-
-
-class _Gram:
-    """``B diag(D) B^T`` for stacks of frames, using the union sparsity pattern of ``B`` when that
-    is sparse enough (muscles cross few coordinates), else a batched matmul."""
-
-    def __init__(self, B):
-        F, C, N = B.shape
-        self.B, self.C = B, C
-        pat = (B != 0).any(axis=0)
-        a, b, i = [], [], []
-        for j in range(N):
-            rows = np.flatnonzero(pat[:, j])
-            for u in range(rows.size):
-                a.extend(rows[u:])
-                b.extend([rows[u]] * (rows.size - u))
-                i.extend([j] * (rows.size - u))
-        a, b, i = (np.asarray(v, dtype=np.intp) for v in (a, b, i))
-        self.sparse = 4 * a.size < C * C * N
-        if self.sparse:
-            self.i = i
-            self.Q = B[:, a, i] * B[:, b, i]  # (F, T)
-            off = a != b
-            terms = np.concatenate([np.arange(a.size), np.flatnonzero(off)])
-            entry = np.concatenate([a * C + b, (b * C + a)[off]])  # where each term adds, in J (C * C)
-            # entry e of J sums its terms in increasing order; entries sorted by their number of
-            # terms (most first), so that step k adds the k-th term of the first m[k] entries
-            order = np.lexsort((terms, entry))
-            entry, terms = entry[order], terms[order]
-            pos, start, count = np.unique(entry, return_index=True, return_counts=True)
-            by = np.argsort(-count, kind="stable")
-            self.pos, self.count = pos[by], count[by]
-            self.T = [terms[start[by][: int((count[by] > k).sum())] + k] for k in range(int(count.max()))]
-
-    def __call__(self, D, frames):
-        if self.sparse:
-            X = _take(self.Q, frames) * D[:, self.i]
-            acc = X[:, self.T[0]]
-            for k in range(1, len(self.T)):
-                acc[:, : self.T[k].size] += X[:, self.T[k]]
-            out = np.zeros((X.shape[0], self.C * self.C))
-            out[:, self.pos] = acc
-            return out.reshape(-1, self.C, self.C)
-        Bf = _take(self.B, frames)
-        return (Bf * D[:, None, :]) @ np.swapaxes(Bf, 1, 2)
-
-
-def _regularize(J, rowfull, rel=1e-12):
-    """``J + rel * diag(rowfull)`` in place, and 1 on the diagonal of rows without any unknown, so
-    that J is invertible when all unknowns of a constraint sit on their bounds."""
-    C = J.shape[1]
-    ar = np.arange(C)
-    J[:, ar, ar] += np.where(rowfull > 0, rel * rowfull, 1.0)
-    return J
-
-
-def _exact_step(y, s, w2, sh, lo, hi, dr, dc):
-    """Exact maximiser ``t > 0`` of the concave, piecewise-quadratic dual of a p = 2 problem along
-    ``lambda + t d``, with ``y = B^T lambda``, ``s = B^T d`` (n, N), ``w2 = 2 coef``, ``dr = d . r(0)``
-    and ``dc = d . c`` (n,). ``phi'(t) = d . c - sum_i s_i x_i(t)`` is piecewise linear and decreasing,
-    with breakpoints where an unknown enters or leaves its bounds; frames without a breakpoint in
-    (0, 1] take the Newton step t = 1."""
-    n, N = y.shape
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ta = (w2 * (lo + sh) - y) / s
-        tb = (w2 * (hi + sh) - y) / s
-    pos = s > 0
-    t_in = np.where(pos, ta, tb)   # the unknown becomes free (moving off a bound) ...
-    t_out = np.where(pos, tb, ta)  # ... and reaches the other bound
-    zero = (s == 0) | np.isnan(t_in) | np.isnan(t_out)
-    t_in[zero] = np.inf
-    t_out[zero] = np.inf
-    t = np.ones(n)
-    near = (((t_in > 0) & (t_in <= 1)) | ((t_out > 0) & (t_out <= 1))).any(axis=1)
-    k = np.flatnonzero(near)
-    if k.size == 0:
-        return t
-    t_in, t_out, g = t_in[k], t_out[k], (s[k] * s[k]) / w2[k]
-    free0 = (t_in <= 0) & (t_out > 0)
-    slope0 = -np.where(free0, g, 0.0).sum(axis=1)
-    T = np.concatenate([t_in, t_out], axis=1)
-    dS = np.concatenate([-g, g], axis=1)
-    T = np.where(T > 0, T, np.inf)
-    o = np.argsort(T, axis=1)
-    T = np.take_along_axis(T, o, axis=1)
-    dS = np.take_along_axis(dS, o, axis=1)
-    fin = np.isfinite(T)
-    start = np.concatenate([np.zeros((k.size, 1)), np.where(fin, T, 0.0)], axis=1)  # interval starts
-    slope = slope0[:, None] + np.concatenate([np.zeros((k.size, 1)), np.cumsum(dS, axis=1)], axis=1)
-    length = np.where(fin, start[:, 1:] - start[:, :-1], 0.0)
-    val = dr[k, None] + np.concatenate([np.zeros((k.size, 1)), np.cumsum(slope[:, :-1] * length, axis=1)],
-                                       axis=1)  # phi' at each interval start
-    # phi' at each interval end; the last interval (and intervals after the last event) never end
-    end = np.concatenate([np.where(fin, val[:, 1:], -np.inf), np.full((k.size, 1), -np.inf)], axis=1)
-    j = np.argmax(end <= 0, axis=1)
-    r = np.arange(k.size)
-    v, sl, t0 = val[r, j], slope[r, j], start[r, j]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tk = t0 + np.where(sl < 0, np.maximum(v, 0.0) / -sl, np.inf)
-    # an unbounded dual (an infeasible frame): take the Newton step and let the iteration limit act
-    t[k] = np.where(np.isfinite(tk) & (tk > 0), tk, 1.0)
-    return t
-
-
-def _ssn_quadratic(B, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames, lam, max_iter):
-    """Semismooth Newton with exact line search on the dual of a p = 2 block, for ``frames``.
-
-    ``x(lambda) = clip(B^T lambda / (2 coef) - shift, lo, hi)`` is piecewise linear, so the Newton
-    matrix ``B D B^T`` (``D`` = free indicator / (2 coef)) is exact on the current active set and
-    the iteration stops after the active set settles, typically in 1-3 steps from a neighbouring
-    frame's multipliers. Returns ``(x, lam, converged, iterations)`` for ``frames``.
-    """
-    n, N = frames.size, B.shape[2]
-    lam = np.array(lam, dtype=float, copy=True)
-    x = np.empty((n, N))
-    conv = np.zeros(n, dtype=bool)
-    extra = np.zeros(n, dtype=int)
-    best = np.full(n, np.inf)
-    act = np.arange(n)
-    Y = _vm(lam, _take(B, frames))
-    it = 0
-    for it in range(1, max_iter + 1):
-        fa = frames[act]
-        Bfa = _take(B, fa)
-        y = Y[act]
-        xu = y / w2[fa] - sh[fa]
-        xa = np.clip(xu, lo, hi)
-        r = c[fa] - _mv(Bfa, xa)
-        # converged at tol_abs, but a frame goes on (up to 3 steps, typically 1) to round-off:
-        # once the active set is right a step is exact, and the cost is then exact too
-        rmax = np.abs(r).max(axis=1)
-        loose = rmax <= tol_abs[fa]
-        extra[act] += loose
-        ok = (rmax <= 1e-3 * tol_abs[fa]) | (extra[act] > 3)
-        better = rmax < best[act]  # keep each frame's best iterate
-        x[act[better]], best[act[better]] = xa[better], rmax[better]
-        conv[act[loose & better]] = True
-        if ok.all():
-            break
-        if ok.any():
-            keep = ~ok
-            act, fa, y, xu, r, Bfa = act[keep], fa[keep], y[keep], xu[keep], r[keep], Bfa[keep]
-        D = ((xu > lo) & (xu < hi)) / w2[fa]
-        J = _regularize(gram(D, fa), rowfull[fa])
-        with np.errstate(all="ignore"):
-            d = _solve(J, r)
-            s = _vm(d, Bfa)
-            t = _exact_step(y, s, w2[fa], sh[fa], lo, hi, np.einsum("kc,kc->k", d, r),
-                            np.einsum("kc,kc->k", d, c[fa]))
-            ln = lam[act] + t[:, None] * d
-            yn = y + t[:, None] * s
-        # multipliers that run away belong to infeasible frames (an unbounded dual): stop those
-        fin = np.isfinite(ln).all(axis=1) & np.isfinite(yn).all(axis=1) & (np.abs(ln).max(axis=1) < 1e150)
-        lam[act[fin]], Y[act[fin]] = ln[fin], yn[fin]
-        act = act[fin]
-    return x, lam, conv, it
-
-
-def _interpolate_multipliers(lam, known, new):
-    """Linear interpolation in frame index of ``lam[known]`` (known sorted) at frames ``new``."""
-    pos = np.clip(np.searchsorted(known, new), 1, known.size - 1) if known.size > 1 else None
-    if pos is None:
-        return np.repeat(lam[known], new.size, axis=0)
-    left, right = known[pos - 1], known[pos]
-    wgt = np.clip((new - left) / (right - left), 0.0, 1.0)[:, None]
-    return (1 - wgt) * lam[left] + wgt * lam[right]
-
-
-def _unbounded_multipliers(B, c, w2, sh, gram, rowfull, frames):
-    """Multipliers of the p = 2 problem without bounds: ``(B W B^T) lambda = c + B shift``, W = 1/(2 coef)."""
-    J = _regularize(gram(1.0 / w2[frames], frames), rowfull[frames])
-    return _solve(J, c[frames] + _mv(_take(B, frames), sh[frames]))
-
-
-def _quadratic_block(B, c, w2, sh, lo, hi, tol_abs, lam0, max_iter, coarse=16):
-    """All frames of a p = 2 block, coarse-to-fine in time: solve every 2^L-th frame from the
-    unbounded multipliers, then the frames halfway between from the interpolated multipliers of
-    their solved neighbours, halving the stride down to 1. Neighbouring frames of a trial share
-    most of their active set, so most frames need one Newton step (and one check)."""
+def _make_newton(terms, B, c, lo, hi, *, tol, vectorized):
     F, C, N = B.shape
-    gram = _Gram(B)
-    # the diagonal of B W B^T with every unknown free: the scale of the regularisation
-    rowfull = np.diagonal(gram(1.0 / w2, np.arange(F)), axis1=1, axis2=2).copy()
-    lam = np.zeros((F, C))
-    x = np.empty((F, N))
-    conv = np.zeros(F, dtype=bool)
-    iters = 0
+    coef, shift, p = separable_form(terms, F, N)
+    # at p = 2 the frames Newton does not finish (infeasible ones, mostly) go to phase one and
+    # the caller's active-set QP fallback rather than to the interior point method
+    method = "newton" if (p == 2).all() else "auto"
 
-    def run(frames, lam_start):
-        nonlocal iters
-        xs, ls, cs, it = _ssn_quadratic(B, c, w2, sh, lo, hi, gram, rowfull, tol_abs, frames,
-                                        lam_start, max_iter)
-        x[frames], lam[frames], conv[frames] = xs, ls, cs
-        iters = max(iters, it)
+    def solve() -> list[FrameSolution]:
+        if vectorized:
+            x, lam, conv, _ = solve_separable(B, c, coef, shift, p, lo, hi, tol=tol, method=method)
+        else:  # one frame at a time: the same answers, used to check the batch code
+            x, lam, conv = np.empty((F, N)), np.empty((F, C)), np.zeros(F, bool)
+            for k in range(F):
+                sl = slice(k, k + 1)
+                xk, lk, ck, _ = solve_separable(B[sl], c[sl], coef[sl], shift[sl], p, lo, hi, tol=tol,
+                                                method=method)
+                x[k], lam[k], conv[k] = xk[0], lk[0], ck[0]
+        return [FrameSolution.optimal(x[k], lam[k]) if conv[k] else
+                FrameSolution.failed("newton: not converged") for k in range(F)]
 
-    if lam0 is not None:
-        run(np.arange(F), lam0)
-        return x, lam, conv, iters
-    stride = 1
-    while F // (2 * stride) >= coarse:
-        stride *= 2
-    frames = np.unique(np.r_[np.arange(0, F, stride), F - 1])
-    run(frames, _unbounded_multipliers(B, c, w2, sh, gram, rowfull, frames))
-    done = np.zeros(F, dtype=bool)
-    done[frames] = True
-    while stride > 1:
-        stride //= 2
-        new = np.arange(0, F, stride)
-        new = new[~done[new]]
-        known = np.flatnonzero(done & conv)
-        if known.size:
-            start = _interpolate_multipliers(lam, known, new)
-        else:
-            start = _unbounded_multipliers(B, c, w2, sh, gram, rowfull, new)
-        run(new, start)
-        done[new] = True
-    bad = np.flatnonzero(~conv)
-    if bad.size and bad.size < F:
-        # frames whose neighbours misled them: once more from the unbounded multipliers
-        run(bad, _unbounded_multipliers(B, c, w2, sh, gram, rowfull, bad))
-    return x, lam, conv, iters
+    return solve
 
 
-def _power_derivatives(x, coef, shift, p):
-    u = x + shift
-    au = np.abs(u)
-    g = coef * p * au ** (p - 1.0) * np.sign(u)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        H = coef * p * (p - 1.0) * au ** (p - 2.0)
-    return g, np.where(np.isfinite(H), H, 1e300)
+def _refuse_linprog(name, terms, n_frames, n_unknowns, cost):
+    if term_family(terms) != "linear":
+        return (f"solver 'linprog' needs a linear cost (minmax, p=1 terms); found {cost!r}; "
+                f"use solver='auto' or a QP solver")
+    return None
 
 
-def _barrier_block(B, c, coef, shift, p, lo, hi, tol_abs, frames, *, x_start=None, margin_rel=0.1, gap_tol=1e-13,
-                   rd_tol=1e-10, max_iter=200):
-    """Primal-dual interior-point method on a separable block, vectorised over ``frames``.
-
-    Each iteration solves the primal-dual Newton system of the barrier problem at
-    ``mu_target = sigma * gap / m`` through one ``C x C`` matrix ``B Sigma^-1 B^T`` per frame
-    (``Sigma = f'' + z/s``), then backtracks (Armijo) on the convex exact-penalty merit
-    ``f - mu_target sum log s + nu |B x - c|_1``, for which that direction is a descent direction:
-    so every frame converges however nonlinear ``f`` is (p = 10, where the dual map
-    ``x(y) ~ y^(1/9)`` defeats Newton on the dual). Stops when ``max|B x - c| <= tol_abs``, the
-    stationarity residual is below 1e-10 of the gradient scale and the duality gap is below
-    ``gap_tol`` of the cost. ``x_start`` (len(frames), N), e.g. the p = 2 solution, is the starting
-    point where finite (pushed ``margin_rel`` of the box width inside); elsewhere the start is
-    the unbounded p = 2 point. Returns ``(x, lam, converged, iterations)`` for ``frames``.
-    """
-    n, N = frames.size, B.shape[2]
-    Bf, cf, tolf = _take(B, frames), c[frames], tol_abs[frames]
-    cof, shf = coef[frames], shift[frames]
-    gram = _Gram(Bf)
-    every = np.arange(n)
-    flo, fhi = np.isfinite(lo), np.isfinite(hi)
-    lo_, hi_ = np.where(flo, lo, 0.0), np.where(fhi, hi, 0.0)
-    m = max(1, int(flo.sum() + fhi.sum()))
-    # start: the unbounded p = 2 least-cost point, pushed into the box
-    w2 = 2.0 * cof
-    rowfull = np.diagonal(gram(1.0 / w2, every), axis1=1, axis2=2).copy()
-    lam = _unbounded_multipliers(Bf, cf, w2, shf, gram, rowfull, every)
-    x = _vm(lam, Bf) / w2 - shf
-    width = np.where(flo & fhi, hi_ - lo_, np.inf)
-    rel = np.full((n, 1), 0.1)
-    if x_start is not None:
-        good = np.isfinite(x_start).all(axis=1)
-        x[good] = x_start[good]
-        rel[good] = margin_rel
-    margin = rel * np.where(np.isfinite(width), width, np.maximum(1.0, np.abs(np.where(flo, lo_, hi_))))
-    x = np.clip(x, np.where(flo, lo_ + margin, -np.inf), np.where(fhi, hi_ - margin, np.inf))
-    g, _ = _power_derivatives(x, cof, shf, p)
-    z0 = np.maximum(np.abs(g).mean(axis=1, keepdims=True), 1e-300)
-    zl, zu = np.where(flo, z0, 0.0), np.where(fhi, z0, 0.0)
-    rp = cf - _mv(Bf, x)
-    conv = np.zeros(n, dtype=bool)
-    act = every
-    it = 0
-
-    def phi(xv, cofv, shfv, muv):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bar = (np.where(flo, np.log(np.where(flo, xv - lo_, 1.0)), 0.0)
-                   + np.where(fhi, np.log(np.where(fhi, hi_ - xv, 1.0)), 0.0)).sum(axis=1)
-        return np.sum(cofv * np.abs(xv + shfv) ** p, axis=1) - muv * bar
-
-    # infeasible frames drive slacks to zero and multipliers to infinity: they are dropped below
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for it in range(1, max_iter + 1):
-            xa, rpa, zla, zua = x[act], rp[act], zl[act], zu[act]
-            cofa, shfa = cof[act], shf[act]
-            g, H = _power_derivatives(xa, cofa, shfa, p)
-            sl = np.where(flo, xa - lo_, 1.0)
-            su = np.where(fhi, hi_ - xa, 1.0)
-            Ba = _take(Bf, act)
-            y = _vm(lam[act], Ba)
-            rd = g - y - zla + zua
-            gap = np.where(flo, sl * zla, 0.0).sum(axis=1) + np.where(fhi, su * zua, 0.0).sum(axis=1)
-            fval = np.sum(cofa * np.abs(xa + shfa) ** p, axis=1)
-            dscale = np.maximum(np.maximum(np.abs(g).max(axis=1), np.abs(y).max(axis=1)), 1e-300)
-            ok = ((np.abs(rpa).max(axis=1) <= tolf[act]) & (gap <= gap_tol * np.maximum(fval, 1e-300))
-                  & (np.abs(rd).max(axis=1) <= rd_tol * dscale))
-            conv[act[ok]] = True
-            keep = ~ok
-            if not keep.any():
-                break
-            act, xa, rpa, zla, zua, cofa, shfa, g, H, sl, su, gap = (
-                v[keep] for v in (act, xa, rpa, zla, zua, cofa, shfa, g, H, sl, su, gap))
-            # drive the gap down only once (nearly) feasible: complementarity that converges ahead of
-            # feasibility pins unknowns to bounds they must leave (an ill-conditioned B Sigma^-1 B^T)
-            feas = np.abs(rpa).max(axis=1) <= 1e-6 * np.maximum(1.0, np.abs(cf[act]).max(axis=1))
-            mut = np.where(feas, 0.1, 0.5) * gap / m
-            mt = mut[:, None]
-            grad = g - np.where(flo, mt / sl, 0.0) + np.where(fhi, mt / su, 0.0)
-            Sig = H + np.where(flo, zla / sl, 0.0) + np.where(fhi, zua / su, 0.0)
-            Sig = np.maximum(Sig, 1e-14 * H.max(axis=1, keepdims=True) + 1e-300)
-            Si = 1.0 / Sig
-            if not keep.all():
-                Ba = Ba[keep]
-            J = gram(Si, act)
-            J = _regularize(J, np.diagonal(J, axis1=1, axis2=2).copy())
-            # in increments of lambda, so that the right-hand side vanishes at the solution and the
-            # regularisation and round-off of the C x C solve stay relative to the remaining error
-            la = lam[act]
-            rdt = grad - _vm(la, Ba)
-            Jinv = _inverse(J)
-            dl = _mv(Jinv, rpa + _mv(Ba, Si * rdt))
-            dx = Si * (_vm(dl, Ba) - rdt)
-            for _ in range(2):
-                # iterative refinement: J is ill-conditioned once unknowns sit at their bounds
-                # (Sigma^-1 -> 0), and B dx = B x - c must hold to round-off for feasibility
-                dd = _mv(Jinv, rpa - _mv(Ba, dx))
-                dl += dd
-                dx += Si * _vm(dd, Ba)
-            ln = la + dl
-            dzl = np.where(flo, (mt - sl * zla - zla * dx) / sl, 0.0)
-            dzu = np.where(fhi, (mt - su * zua + zua * dx) / su, 0.0)
-            # longest step inside the box, then backtracking on the merit function
-            with np.errstate(divide="ignore", invalid="ignore"):
-                rx = np.concatenate([np.where(flo & (dx < 0), -sl / dx, np.inf),
-                                     np.where(fhi & (dx > 0), su / dx, np.inf)], axis=1)
-                rz = np.concatenate([np.where(dzl < 0, -zla / dzl, np.inf),
-                                     np.where(dzu < 0, -zua / dzu, np.inf)], axis=1)
-            alpha = np.minimum(1.0, 0.995 * rx.min(axis=1))
-            alpha_z = np.minimum(1.0, 0.995 * rz.min(axis=1))
-            nu = 2.0 * np.abs(ln).max(axis=1) + 1e-300
-            r1 = np.abs(rpa).sum(axis=1)
-            m0 = phi(xa, cofa, shfa, mut) + nu * r1
-            slope = np.einsum("kn,kn->k", grad, dx) - nu * r1
-            pending = np.ones(act.size, dtype=bool)
-            for _ in range(60):
-                idx = np.flatnonzero(pending)
-                if idx.size == 0:
-                    break
-                a = alpha[idx]
-                xt = xa[idx] + a[:, None] * dx[idx]
-                mtr = phi(xt, cofa[idx], shfa[idx], mut[idx]) + nu[idx] * (1 - a) * r1[idx]
-                good = np.isfinite(mtr) & (mtr <= m0[idx] + 1e-4 * a * np.minimum(slope[idx], 0.0)
-                                           + 1e-13 * np.abs(m0[idx]))
-                pending[idx[good]] = False
-                alpha[idx[~good]] *= 0.5
-            fin = np.isfinite(dx).all(axis=1) & np.isfinite(dl).all(axis=1) & np.isfinite(alpha)
-            if not fin.all():  # a frame whose Newton system broke down (infeasible): give it up
-                act, xa, rpa, zla, zua, dx, dl, ln, dzl, dzu, alpha, alpha_z, mt, mut = (
-                    v[fin] for v in (act, xa, rpa, zla, zua, dx, dl, ln, dzl, dzu, alpha, alpha_z, mt, mut))
-                if not act.size:
-                    break
-            a_ = alpha[:, None]
-            xn = xa + a_ * dx
-            x[act] = xn
-            lam[act] = ln
-            az = alpha_z[:, None]
-            sln = np.where(flo, xn - lo_, 1.0)
-            sun = np.where(fhi, hi_ - xn, 1.0)
-            # keep z within a factor of the central value mu / s (as IPOPT does)
-            zl[act] = np.where(flo, np.clip(zla + az * dzl, 1e-10 * mt / sln, 1e10 * mt / sln), 0.0)
-            zu[act] = np.where(fhi, np.clip(zua + az * dzu, 1e-10 * mt / sun, 1e10 * mt / sun), 0.0)
-            rp[act] = (1 - a_) * rpa
-            full = alpha >= 1.0 - 1e-12
-            if full.any():  # recompute the residual exactly once a full step restores feasibility
-                k = act[full]
-                rp[k] = cf[k] - _mv(Bf[k], x[k])
-    return np.clip(x, lo, hi), lam, conv, it
+def _refuse_qp(name, terms, n_frames, n_unknowns, cost):
+    if not _is_qp(terms):
+        return (f"solver {name!r} solves quadratic programs, but the cost {cost!r} has "
+                f"non-quadratic terms (p > 2); use solver='cvxpy', 'newton' or 'auto'")
+    return None
 
 
-def _active_set_polish(B, c, coef, shift, p, lo, hi, tol_abs, x, lam, max_iter=8, active_tol=1e-7, rounds=4):
-    """Crossover from an interior point answer to the KKT point: fix the unknowns the interior
-    point method left at a bound (within ``active_tol`` of the box width, with a multiplier of the
-    right sign), take Newton steps on the others for ``min f s.t. B x = c`` (smooth there), move
-    free unknowns that leave the box to their bound (and release bound ones whose multiplier has
-    the wrong sign) for a few rounds, and keep a frame only when the result is KKT-exact: free
-    unknowns inside the box, the bound multipliers ``z = f'(x) - B^T lambda`` of the right sign,
-    stationarity and ``B x = c`` to round-off. This resolves the unknowns the cost barely
-    determines (an activation of 0.05 weighs 1e-13 at p = 10), which an interior point method
-    leaves wherever its tolerances stop it. Returns ``(x, lam, exact)``."""
-    n, N = x.shape
-    flo, fhi = np.isfinite(lo), np.isfinite(hi)
-    width = np.where(flo & fhi, hi - lo, 1.0)
-    g, _ = _power_derivatives(x, coef, shift, p)
-    z = g - _vm(lam, B)
-    at_lo = flo & (x - lo <= active_tol * width) & (z >= 0)
-    at_hi = fhi & (hi - x <= active_tol * width) & (z <= 0)
-    xa = np.where(at_lo, lo, np.where(at_hi, hi, x))
-    la = np.array(lam, dtype=float, copy=True)
-    exact = np.zeros(n, dtype=bool)
-    todo = np.arange(n)
-    with np.errstate(all="ignore"):
-        for _ in range(rounds):
-            Bt_, ct, cft, sht, lt, xt = _take(B, todo), c[todo], coef[todo], shift[todo], la[todo], xa[todo]
-            free = ~(at_lo[todo] | at_hi[todo])
-            gram = _Gram(Bt_)
-            every = np.arange(todo.size)
-            for _ in range(max_iter):
-                g, H = _power_derivatives(xt, cft, sht, p)
-                rp = ct - _mv(Bt_, xt)
-                rd = np.where(free, g - _vm(lt, Bt_), 0.0)
-                Si = np.where(free, 1.0 / np.maximum(H, 1e-300), 0.0)
-                J = gram(Si, every)
-                dl = _solve(_regularize(J, np.diagonal(J, axis1=1, axis2=2).copy()), rp + _mv(Bt_, Si * rd))
-                dx = Si * (_vm(dl, Bt_) - rd)
-                ok = np.isfinite(dx).all(axis=1) & np.isfinite(dl).all(axis=1)
-                xt = np.where(ok[:, None], xt + dx, xt)
-                lt = np.where(ok[:, None], lt + dl, lt)
-            g, _ = _power_derivatives(xt, cft, sht, p)
-            y = _vm(lt, Bt_)
-            zt = g - y
-            dscale = np.maximum(np.maximum(np.abs(g).max(axis=1), np.abs(y).max(axis=1)), 1e-300)[:, None]
-            lo_t, hi_t = at_lo[todo], at_hi[todo]
-            out_lo = free & flo & (xt < lo)
-            out_hi = free & fhi & (xt > hi)
-            wrong_lo = lo_t & (zt < -1e-12 * dscale)
-            wrong_hi = hi_t & (zt > 1e-12 * dscale)
-            ex = (np.isfinite(xt).all(axis=1) & (np.abs(ct - _mv(Bt_, xt)).max(axis=1) <= tol_abs[todo])
-                  & (np.where(free, np.abs(zt), 0.0).max(axis=1) <= 1e-12 * dscale[:, 0])
-                  & ~(out_lo | out_hi | wrong_lo | wrong_hi).any(axis=1))
-            xa[todo], la[todo], exact[todo] = xt, lt, ex
-            at_lo[todo] = (lo_t & ~wrong_lo) | out_lo
-            at_hi[todo] = (hi_t & ~wrong_hi) | out_hi
-            xa[todo] = np.where(at_lo[todo], lo, np.where(at_hi[todo], hi, np.clip(xt, lo, hi)))
-            todo = todo[~ex]
-            if not todo.size:
-                break
-    return np.where(exact[:, None], xa, x), np.where(exact[:, None], la, lam), exact
+def _make_standard(name):
+    """``make`` of a solver that takes one standard-form program a frame (:mod:`~bonemech.qp.backends`)."""
+
+    def make(terms, B, c, lo, hi, *, tol, vectorized):
+        def solve(k, init=None) -> FrameSolution:
+            return solve_standard_frame(build_standard_qp(terms, k, B[k], c[k], lo, hi), name, init)
+
+        return solve
+
+    return make
 
 
-def _square_block(B, c, coef, shift, p, lo, hi, tol_abs):
-    """A block with as many unknowns as rows (e.g. pelvis residual actuators that no muscle
-    crosses): the equalities alone fix ``x``. Returns ``(x, lam, converged)``; frames whose unique
-    solution leaves the bounds are not converged (infeasible)."""
-    try:
-        x = np.linalg.solve(B, c[..., None])[..., 0]
-        xc = np.clip(x, lo, hi)
-        g, _ = _power_derivatives(xc, coef, shift, p)
-        lam = np.linalg.solve(np.swapaxes(B, 1, 2), g[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        return None
-    ok = np.isfinite(xc).all(axis=1) & (np.abs(c - _mv(B, xc)).max(axis=1) <= tol_abs)
-    return np.where(ok[:, None], xc, 0.0), np.where(ok[:, None], lam, 0.0), ok
+def _make_cvxpy(terms, B, c, lo, hi, *, tol, vectorized):
+    frame_solver = CvxpyFrameSolver(terms, B.shape[1], B.shape[2], lo, hi)
+
+    def solve(k, init=None) -> FrameSolution:
+        return frame_solver.solve_frame(k, B[k], c[k], init)
+
+    return solve
 
 
-def solve_separable(B, c, coef, shift, p, lo, hi, *, lam0=None, tol=1e-10, max_iter=60, method="auto",
-                    polish=True):
-    """Solve ``min sum_i c_i |x_i + d_i|^p_i  s.t.  B x = c, lo <= x <= hi`` for all frames at once.
-
-    The unknowns and rows first split into independent blocks of the union sparsity pattern of
-    ``B`` (in OpenSim models the pelvis residual actuators form a block that no muscle enters):
-    a square block is solved directly, unknowns in no row sit at their own minimum, and each other
-    block goes to
-
-    - ``p = 2`` everywhere: semismooth Newton on the dual with exact line search, frames taken
-      coarse-to-fine in time so that each starts from its solved neighbours' multipliers (exact:
-      the answer satisfies the KKT conditions to round-off on the final active set);
-    - otherwise (or for ``p = 2`` frames that Newton did not finish): a primal-dual interior point
-      method vectorised over frames, stopped at a relative duality gap of 1e-13.
-
-    Parameters
-    ----------
-    B : ndarray, shape (F, C, N)
-    c : ndarray, shape (F, C)
-    coef, shift : ndarray, shape (F, N)
-        ``coef > 0``.
-    p : ndarray, shape (N,)
-        Exponents, all > 1.
-    lo, hi : ndarray, shape (N,)
-        Bounds (may be infinite).
-    lam0 : ndarray, shape (F, C), optional
-        Starting multipliers for the p = 2 Newton iteration (warm start); default coarse-to-fine.
-    tol : float
-        Convergence when ``max|B x - c| <= tol * max(1, max|c|)`` per frame.
-    method : {"auto", "newton", "ipm"}
-        ``"auto"`` as above; ``"newton"`` leaves the frames that the p = 2 Newton iteration does not
-        finish unconverged (for a caller with its own fallback, such as an active-set QP solver);
-        ``"ipm"`` uses the interior point method for every block that is not square.
-
-    Returns
-    -------
-    x : ndarray (F, N)
-        Within the bounds exactly (clipped by construction).
-    lam : ndarray (F, C)
-        Equality multipliers (``f'(x) = B^T lambda`` on free unknowns).
-    converged : ndarray of bool (F,)
-    iterations : int
-        The largest iteration count of any block.
-    """
-    B = np.asarray(B, dtype=float)
-    c = np.asarray(c, dtype=float)
-    F, C, N = B.shape
-    p = np.broadcast_to(np.asarray(p, dtype=float), (N,))
-    lo = np.broadcast_to(np.asarray(lo, dtype=float), (N,))
-    hi = np.broadcast_to(np.asarray(hi, dtype=float), (N,))
-    coef = np.broadcast_to(coef, (F, N))
-    shift = np.broadcast_to(shift, (F, N))
-    if method not in ("auto", "newton", "ipm"):
-        raise SolverError(f"solve_separable: method must be 'auto', 'newton' or 'ipm', found {method!r}")
-    tol_abs = tol * np.maximum(1.0, np.abs(c).max(axis=1)) if C else np.zeros(F)
-    fixed = lo == hi
-    if fixed.any():
-        # unknowns with equal bounds are constants: move them to the right-hand side
-        c = c - _mv(B[:, :, fixed], np.broadcast_to(lo[fixed], (F, int(fixed.sum()))))
-        B = np.where(fixed, 0.0, B)
-    x = np.empty((F, N))
-    lam = np.zeros((F, C))
-    conv = np.ones(F, dtype=bool)
-    iters = 0
-    blocks, lonely = _components(B)
-    if lonely.size:  # each at the minimum of its own term (fixed unknowns at their bound)
-        x[:, lonely] = np.clip(-shift[:, lonely], lo[lonely], hi[lonely])
-    for rows, cols in blocks:
-        if cols.size == 0:  # rows no unknown enters: 0 = c
-            conv &= np.abs(c[:, rows]).max(axis=1) <= tol_abs
-            continue
-        whole = rows.size == C and cols.size == N
-        Bb = B if whole else B[:, rows[:, None], cols[None, :]]
-        cb = c if rows.size == C else c[:, rows]
-        cof, shf, pb, lob, hib = coef[:, cols], shift[:, cols], p[cols], lo[cols], hi[cols]
-        xb, lb = np.zeros((F, cols.size)), np.zeros((F, rows.size))
-        okb = np.zeros(F, dtype=bool)
-        if rows.size == cols.size:
-            sq = _square_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs)
-            if sq is not None:
-                xb, lb, okb = sq
-        sq_ok = okb.copy()
-        todo = np.flatnonzero(~okb)
-        if todo.size:
-            if (pb == 2).all() and method != "ipm":
-                sub = todo if todo.size < F else slice(None)
-                l0 = None if lam0 is None else np.asarray(lam0, dtype=float)[todo][:, rows]
-                xq, lq, cq, it = _quadratic_block(Bb[sub], cb[sub], 2.0 * cof[sub], shf[sub], lob, hib,
-                                                  tol_abs[todo], l0, max_iter)
-                xb[todo], lb[todo], okb[todo] = xq, lq, cq
-                iters = max(iters, it)
-                todo = todo[~cq] if method == "auto" else todo[:0]
-            if todo.size:
-                xi, li, ci, it = _barrier_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs, todo)
-                xb[todo], lb[todo], okb[todo] = xi, li, ci
-                iters = max(iters, it)
-                todo = todo[~ci]
-            if todo.size:
-                # once more from the p = 2 answer (fast and exact): feasible, with a sensible active
-                # set and multiplier scale, which keeps the interior point method well conditioned
-                # where the default start let it pin unknowns to bounds too early
-                x0, _, c0, _ = _quadratic_block(Bb[todo], cb[todo], 2.0 * cof[todo], shf[todo], lob, hib,
-                                                tol_abs[todo], None, max_iter)
-                x0[~c0] = np.nan
-                if c0.any():
-                    xi, li, ci, it = _barrier_block(Bb, cb, cof, shf, pb, lob, hib, tol_abs, todo, x_start=x0)
-                    xb[todo[ci]], lb[todo[ci]], okb[todo[ci]] = xi[ci], li[ci], True
-                    iters = max(iters, it)
-        polished = ~sq_ok & okb  # the square block's answer is exact already
-        if not (pb == 2).all() and polished.any() and polish:
-            k = np.flatnonzero(polished)
-            xb[k], lb[k], _ = _active_set_polish(_take(Bb, k), cb[k], cof[k], shf[k], pb, lob, hib, tol_abs[k],
-                                                 xb[k], lb[k])
-        x[:, cols], lam[:, rows] = xb, lb
-        conv &= okb
-    return x, lam, conv, iters
+def _accept_any(name, terms, n_frames, n_unknowns, cost):
+    return None
 
 
-# --- generic per-frame standard form -----------------------------------------------------------
-@dataclass
-class StandardQP:
-    """``min 0.5 z^T P z + q^T z + r  s.t.  G z <= h, A z = b, lb <= z <= ub``; ``z = [x; aux]``."""
-
-    P: np.ndarray
-    q: np.ndarray
-    r: float
-    G: np.ndarray | None
-    h: np.ndarray | None
-    A: np.ndarray
-    b: np.ndarray
-    lb: np.ndarray
-    ub: np.ndarray
-    n_x: int
-
-    @property
-    def is_linear(self) -> bool:
-        return not self.P.any()
+def _qpsolvers_entry(name: str) -> Solver:
+    return Solver(name, _make_standard(name), _refuse_qp, package="qpsolvers",
+                  summary=f"qpsolvers' {name} backend, one standard-form QP a frame")
 
 
-def build_standard_qp(terms, k: int, B_k, c_k, lo, hi) -> StandardQP:
-    """Standard QP of frame ``k`` from primitive terms (p in {1, 2}, least squares, max).
+#: qpsolvers' backends bonemech knows by name (installed or not: an uninstalled one gets an
+#: error saying how to install it)
+QPSOLVERS_BACKENDS = ("proxsuite", "quadprog", "highs", "piqp", "qpoases", "qpalm", "cvxopt", "ecos",
+                      "gurobi", "mosek", "hpipm", "qpswift", "scs", "osqp", "clarabel", "daqp")
 
-    ``p = 1`` powers get one auxiliary ``u_i >= |x_i + d_i|`` each; a max term gets ``t >= x_i``.
-    """
-    N = B_k.shape[1]
-    P_blocks, q_x, r = np.zeros((N, N)), np.zeros(N), 0.0
-    aux_cost, rows, rhs = [], [], []  # rows of G as (x part, aux index, aux coefficient)
-    for t in terms:
-        if isinstance(t, PowerTerm):
-            cf, d = t.coef[k], t.shift[k]
-            if t.constant is not None:
-                r += float(t.constant[k])
-            if t.p == 2:
-                P_blocks[np.arange(N), np.arange(N)] += 2 * cf
-                q_x += 2 * cf * d
-                r += float(np.sum(cf * d * d))
-            elif t.p == 1:
-                for i in np.flatnonzero(cf):
-                    j = len(aux_cost)
-                    aux_cost.append(cf[i])
-                    e = np.zeros(N)
-                    e[i] = 1.0
-                    rows += [(e, j, -1.0), (-e, j, -1.0)]
-                    rhs += [-d[i], d[i]]
-            else:
-                raise SolverError(f"a power term with p={t.p} is not a QP; use solver='cvxpy' or 'newton'")
-        elif isinstance(t, LeastSquaresTerm):
-            G, h = t.G[k], t.h[k]
-            P_blocks += 2 * G.T @ G
-            q_x += 2 * G.T @ h
-            r += float(h @ h)
-        elif isinstance(t, MaxTerm):
-            j = len(aux_cost)
-            aux_cost.append(t.weight)
-            for i in t.index:
-                e = np.zeros(N)
-                e[i] = 1.0
-                rows.append((e, j, -1.0))
-                rhs.append(0.0)
-    n_aux = len(aux_cost)
-    n = N + n_aux
-    P = np.zeros((n, n))
-    P[:N, :N] = P_blocks
-    q = np.concatenate([q_x, np.asarray(aux_cost, dtype=float)])
-    if rows:
-        G = np.zeros((len(rows), n))
-        for m, (e, j, a) in enumerate(rows):
-            G[m, :N] = e
-            G[m, N + j] = a
-        h = np.asarray(rhs, dtype=float)
+register_solver(Solver("newton", _make_newton, _refuse_newton, batched=True,
+                       summary="vectorised semismooth Newton (p = 2) / interior point, separable costs"))
+register_solver(Solver("cvxpy", _make_cvxpy, _accept_any,
+                       summary="cvxpy (Clarabel), any convex cost, one frame at a time"))
+register_solver(Solver("linprog", _make_standard("linprog"), _refuse_linprog,
+                       summary="scipy.optimize.linprog (HiGHS), linear costs"))
+for _name in QPSOLVERS_BACKENDS:
+    register_solver(_qpsolvers_entry(_name))
+del _name
+
+
+def _own_solvers() -> list[str]:
+    return [n for n, s in SOLVERS.items() if s.package is None]
+
+
+def available_solvers() -> list[str]:
+    """Names usable as ``solver=``: bonemech's own and qpsolvers' installed backends."""
+    import qpsolvers
+
+    return [*_own_solvers(), *qpsolvers.available_solvers]
+
+
+def check_solver(name: str) -> str:
+    """Return ``name`` if usable, else raise :class:`SolverError` listing the available ones."""
+    if not isinstance(name, str):
+        raise SolverError(f"solver: expected a solver name (str), found {type(name).__name__}")
+    if name == "auto" or (name in SOLVERS and SOLVERS[name].package is None):
+        return name  # without importing qpsolvers and its backends (slow)
+    import qpsolvers
+
+    avail = available_solvers()
+    if name in avail:
+        return name
+    if name in qpsolvers.solvers.__dict__.get("__all__", ()) or name in SOLVERS:
+        hint = f"it is not installed; install it with `pip install qpsolvers[{name}]` (or `pip install {name}`)"
     else:
-        G = h = None
-    A = np.zeros((B_k.shape[0], n))
-    A[:, :N] = B_k
-    lb = np.concatenate([lo, np.full(n_aux, -np.inf)])
-    ub = np.concatenate([hi, np.full(n_aux, np.inf)])
-    return StandardQP(P, q, r, G, h, A, np.asarray(c_k, float), lb, ub, N)
+        hint = "it is not a known solver name"
+    raise SolverError(f"solver: {name!r} is not available ({hint}); available: {['auto', *avail]}")
 
 
-def solve_standard_qp(qp: StandardQP, solver: str, initvals=None):
-    """Solve one standard QP/LP; returns ``(x (n_x,) or None, reason)``."""
-    if solver == "linprog":
-        from scipy.optimize import linprog
+def get_solver(name: str, *, check: bool = True) -> Solver:
+    """The registry entry of solver ``name``.
 
-        if not qp.is_linear:
-            raise SolverError("solver 'linprog' needs a linear cost (min/max, p=1 terms); this cost is "
-                              "quadratic, use a QP solver such as 'daqp' or 'clarabel'")
-        from scipy.optimize import linprog  # imported when used: scipy.optimize is slow to import
-
-        res = linprog(qp.q, A_ub=qp.G, b_ub=qp.h, A_eq=qp.A, b_eq=qp.b,
-                      bounds=np.column_stack([qp.lb, qp.ub]), method="highs")
-        if res.status == 0:
-            return res.x[: qp.n_x], ""
-        return None, f"linprog (HiGHS): {res.message}"
-    import scipy.sparse as sp
-    from qpsolvers import Problem, solve_problem
-
-    P, G, A = qp.P, qp.G, qp.A
-    if solver in _SPARSE_SOLVERS:
-        P, A = sp.csc_matrix(P), sp.csc_matrix(A)
-        G = None if G is None else sp.csc_matrix(G)
-    init = None
-    if initvals is not None and solver in ("osqp", "proxsuite", "scs", "quadprog"):
-        init = np.concatenate([initvals, np.zeros(qp.P.shape[0] - qp.n_x)])
-        init = np.clip(np.where(np.isfinite(init), init, 0.0), qp.lb, qp.ub)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            sol = solve_problem(Problem(P, qp.q, G, qp.h, A, qp.b, qp.lb, qp.ub), solver=solver,
-                                initvals=init, **_SOLVER_OPTIONS.get(solver, {}))
-        except Exception as exc:  # backends raise their own types
-            return None, f"{solver}: {type(exc).__name__}: {exc}"
-    if sol.found and sol.x is not None and np.isfinite(sol.x).all():
-        return sol.x[: qp.n_x], ""
-    status = ""
-    if sol.extras:
-        info = sol.extras.get("info")
-        status = str(sol.extras.get("status", getattr(info, "status", "")))
-    return None, f"{solver}: no solution found{f' ({status})' if status else ''}"
-
-
-class CvxpyFrameSolver:
-    """A cvxpy problem built once with parameters (DPP) and re-solved frame by frame."""
-
-    def __init__(self, terms, n_coords: int, n_unknowns: int, lo, hi, solver: str = "CLARABEL"):
-        import cvxpy as cp
-
-        self.terms, self.solver = terms, solver
-        N = n_unknowns
-        self.x = cp.Variable(N)
-        self.B = cp.Parameter((n_coords, N))
-        self.c = cp.Parameter(n_coords)
-        expr = 0
-        self._params = []
-        for t in terms:
-            if isinstance(t, PowerTerm):
-                used = np.flatnonzero((t.coef > 0).any(axis=0))
-                if used.size == 0:
-                    continue
-                cf = cp.Parameter(used.size, nonneg=True)
-                # a parameter shift inside the power would break DPP (parameter times a
-                # parameter-dependent atom), so it is a parameter only when it is not all zero
-                d = cp.Parameter(used.size) if t.shift[:, used].any() else None
-                z = self.x[used] if d is None else self.x[used] + d
-                e = cp.abs(z) if t.p == 1 else (cp.square(z) if t.p == 2 else cp.power(cp.abs(z), t.p))
-                expr = expr + cf @ e
-                self._params.append((t, "power", used, cf, d))
-            elif isinstance(t, LeastSquaresTerm):
-                G = cp.Parameter(t.G.shape[1:])
-                h = cp.Parameter(t.h.shape[1])
-                expr = expr + cp.sum_squares(G @ self.x + h)
-                self._params.append((t, "lsq", None, G, h))
-            elif isinstance(t, MaxTerm):
-                expr = expr + t.weight * cp.max(self.x[t.index])
-        cons = [self.B @ self.x == self.c]
-        flo, fhi = np.isfinite(lo), np.isfinite(hi)
-        if flo.any():
-            cons.append(self.x[np.flatnonzero(flo)] >= lo[flo])
-        if fhi.any():
-            cons.append(self.x[np.flatnonzero(fhi)] <= hi[fhi])
-        self.problem = cp.Problem(cp.Minimize(expr), cons)
-
-    def solve(self, k: int, B_k, c_k, initvals=None):
-        """Solve frame ``k``; returns ``(x or None, reason)``."""
-        import cvxpy as cp
-
-        self.B.value, self.c.value = B_k, c_k
-        for t, kind, used, a, b in self._params:
-            if kind == "power":
-                a.value = t.coef[k, used]
-                if b is not None:
-                    b.value = t.shift[k, used]
-            else:
-                a.value, b.value = t.G[k], t.h[k]
-        if initvals is not None:
-            self.x.value = initvals
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                self.problem.solve(solver=self.solver, **_CVXPY_OPTIONS.get(self.solver, {}))
-        except cp.error.SolverError as exc:
-            return None, f"cvxpy ({self.solver}): {exc}"
-        if self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.x.value is not None:
-            return np.asarray(self.x.value, dtype=float), ""
-        return None, f"cvxpy ({self.solver}): status {self.problem.status}"
-
-
-# --- phase one ---------------------------------------------------------------------------------
-def phase_one(B_k, c_k, lo, hi):
-    """Smallest extra generalized forces (L1) that make one frame feasible.
-
-    Solves ``min sum_i |s_i|  s.t.  B x + s = c, lo <= x <= hi`` with HiGHS.
-
-    Returns
-    -------
-    s : ndarray (C,)
-        Extra generalized force each coordinate needs, N m or N (0 where feasible).
-    x : ndarray (N,)
-        An unknown vector attaining it (used to list the muscles at their bounds).
+    ``check=True`` first refuses an unavailable name (:func:`check_solver`); ``check=False`` skips
+    that (and the import of qpsolvers it needs), for a name already chosen among the installed
+    ones: an uninstalled backend then fails frame by frame with the backend's message.
     """
-    from scipy.optimize import linprog
-
-    C, N = B_k.shape
-    cost = np.concatenate([np.zeros(N), np.ones(2 * C)])
-    A = np.hstack([B_k, np.eye(C), -np.eye(C)])
-    bounds = np.column_stack([np.concatenate([lo, np.zeros(2 * C)]),
-                              np.concatenate([hi, np.full(2 * C, np.inf)])])
-    from scipy.optimize import linprog
-
-    res = linprog(cost, A_eq=A, b_eq=c_k, bounds=bounds, method="highs")
-    if res.status != 0:
-        raise SolverError(f"phase-one linear program failed: {res.message}")
-    z = res.x
-    return z[N:N + C] - z[N + C:], z[:N]
-
-
-def _exact_step_1(y, s, w2, sh, lo, hi, dr):
-    """:func:`_exact_step` for one frame (1-D arrays): the maximiser t > 0 of the dual along the
-    direction, from the sorted breakpoints of the clipped unknowns (t = 1 without one in (0, 1])."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ta = (w2 * (lo + sh) - y) / s
-        tb = (w2 * (hi + sh) - y) / s
-    pos = s > 0
-    t_in = np.where(pos, ta, tb)
-    t_out = np.where(pos, tb, ta)
-    bad = (s == 0) | np.isnan(t_in) | np.isnan(t_out)
-    t_in[bad] = np.inf
-    t_out[bad] = np.inf
-    if not (((t_in > 0) & (t_in <= 1)) | ((t_out > 0) & (t_out <= 1))).any():
-        return 1.0
-    g = s * s / w2
-    slope = -g[(t_in <= 0) & (t_out > 0)].sum()
-    T = np.concatenate([t_in, t_out])
-    dS = np.concatenate([-g, g])
-    keep = (T > 0) & np.isfinite(T)
-    T, dS = T[keep], dS[keep]
-    o = np.argsort(T)
-    T, dS = T[o], dS[o]
-    starts = np.concatenate([[0.0], T])
-    slopes = slope + np.concatenate([[0.0], np.cumsum(dS)])
-    vals = dr + np.concatenate([[0.0], np.cumsum(slopes[:-1] * np.diff(starts))])  # phi' at interval starts
-    ends = np.concatenate([vals[1:], [-np.inf]])
-    j = int(np.argmax(ends <= 0))
-    v, sl, t0 = vals[j], slopes[j], starts[j]
-    tk = t0 + (max(v, 0.0) / -sl if sl < 0 else np.inf)
-    return float(tk) if np.isfinite(tk) and tk > 0 else 1.0
-
-
-def solve_quadratic_frame(B_k, c_k, coef_k, shift_k, lo, hi, *, lam0=None, tol=1e-10, max_iter=50):
-    """One frame of ``min sum_i coef_i (x_i + shift_i)^2  s.t.  B x = c, lo <= x <= hi``.
-
-    The same semismooth Newton method on the dual as the vectorised p = 2 path (exact line search,
-    :func:`_exact_step_1`; the Newton matrix over the free unknowns only), for a single frame with little overhead: sequential modes (reachable
-    bounds) solve frame after frame, each warm-started from the previous frame's multipliers
-    ``lam0`` (C,), and then need 1-3 steps.
-
-    Returns ``(x (N,), lam (C,), converged)``; ``x`` is within the bounds by construction.
-    """
-    B_k = np.asarray(B_k, float)
-    C, N = B_k.shape
-    w2 = 2.0 * np.asarray(coef_k, float)
-    sh = np.asarray(shift_k, float)
-    tol_abs = tol * max(1.0, float(np.abs(c_k).max())) if C else 0.0
-    inv_w2 = 1.0 / w2
-    rowfull = np.einsum("cn,n,cn->c", B_k, inv_w2, B_k)
-    reg = np.where(rowfull > 0, 1e-12 * rowfull, 1.0)  # as _regularize
-
-    def regular(J):
-        J.flat[:: C + 1] += reg
-        return J
-
-    if lam0 is None or not np.all(np.isfinite(lam0)):
-        J = regular((B_k / w2) @ B_k.T)
-        try:
-            lam = np.linalg.solve(J, c_k + B_k @ sh)
-        except np.linalg.LinAlgError:
-            return np.clip(-sh, lo, hi), np.zeros(C), False
-    else:
-        lam = np.array(lam0, float)
-    y = lam @ B_k
-    best_x, best_r, extra = None, np.inf, 0
-    for _ in range(max_iter):
-        xu = y / w2 - sh
-        x = np.clip(xu, lo, hi)
-        r = c_k - B_k @ x
-        rmax = float(np.abs(r).max()) if C else 0.0
-        if rmax < best_r:
-            best_x, best_r = x, rmax
-        if rmax <= tol_abs:
-            extra += 1
-            if rmax <= 1e-3 * tol_abs or extra > 3:  # once the active set is right, a step is exact
-                break
-        free = (xu > lo) & (xu < hi)
-        Bf = B_k[:, free]
-        J = regular((Bf * inv_w2[free]) @ Bf.T)
-        try:
-            d = np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            break
-        s = d @ B_k
-        t = _exact_step_1(y, s, w2, sh, lo, hi, float(d @ r))
-        ln, yn = lam + t * d, y + t * s
-        if not (np.all(np.isfinite(ln)) and np.abs(ln).max() < 1e150):
-            break  # a runaway multiplier: an infeasible frame
-        lam, y = ln, yn
-    return best_x, lam, bool(best_r <= tol_abs)
+    if check:
+        name = check_solver(name)
+    if name == "auto":
+        raise SolverError("solver: 'auto' is a choice among the registered solvers, not one of them; "
+                          "see bonemech.qp.solve.choose_solver")
+    return SOLVERS.get(name) or _qpsolvers_entry(name)

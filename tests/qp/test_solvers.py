@@ -281,7 +281,7 @@ def test_coarse_to_fine_frames_match_per_frame_solver():
 
 @pytest.mark.parametrize("p", [2.0, 3.0, 10.0])
 def test_square_block_of_residual_actuators(p):
-    from bonemech.qp.solvers import _components
+    from bonemech.qp.separable import _components
 
     prob = _decoupled(random_problem(5, 14, 4, seed=2, reserve_bound=50.0))
     B, _ = prob.equality()
