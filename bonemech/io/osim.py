@@ -12,7 +12,7 @@ Millard2012EquilibriumMuscle, Millard2012AccelerationMuscle,
 DeGrooteFregly2016Muscle). The deprecated classes (Thelen2003Muscle_Deprecated,
 Schutte1993Muscle, Delp1990Muscle) are refused at import with the reason and the fix
 (:data:`~bonemech.model.muscle_classes.REFUSED_MUSCLE_CLASSES`). Joint types come
-from :data:`JOINT_BUILDERS`.
+from :data:`bonemech.model.joints.JOINT_TYPES`.
 Actuators in the model's ForceSet (CoordinateActuator, PointActuator,
 TorqueActuator, and their legacy names) are read as
 :class:`~bonemech.io.actuators.ActuatorSet` into ``model.extras["actuators"]``
@@ -40,7 +40,6 @@ from bonemech.io.actuators import actuator_type, defaults_templates
 from bonemech.io.xml import Node, parse_xml
 from bonemech.model.model import (
     ROTATIONAL,
-    TRANSLATIONAL,
     Body,
     Coordinate,
     CoordinateCoupler,
@@ -49,9 +48,9 @@ from bonemech.model.model import (
     Muscle,
     PathPoint,
     PathWrap,
-    TransformAxis,
     WrapObject,
 )
+from bonemech.model.joints import build_joint_axes, joint_type
 from bonemech.model.muscle_classes import MUSCLE_CLASSES, REFUSED_MUSCLE_CLASSES, muscle_class
 from bonemech.model.muscle_parameters import MuscleParameters
 
@@ -161,6 +160,14 @@ def _function(node: Node):
         raise
     except Exception as exc:  # never let a parsing detail escape as a traceback
         raise ModelError(f"{node.describe()}: cannot read function: {exc}") from None
+
+
+class _XML_VALUES:
+    """The importer's value readers, for the joint builders of :mod:`bonemech.model.joints`."""
+
+    floats = staticmethod(_child_floats)
+    float = staticmethod(_child_float)
+    function = staticmethod(_function)
 
 
 @dataclass(frozen=True)
@@ -337,10 +344,7 @@ class _Importer:
         self.joints_raw = ordered
 
     def _check_joint_tag(self, j: Node):
-        if j.tag not in JOINT_BUILDERS:
-            raise ModelError(
-                f"{j.describe()}: unsupported joint type {j.tag!r}; supported: {', '.join(sorted(JOINT_BUILDERS))}"
-            )
+        joint_type(j.tag, j.describe())
 
     def _joint_v4(self, j: Node) -> dict:
         self._check_joint_tag(j)
@@ -432,14 +436,8 @@ class _Importer:
 
     def _axes(self, r: dict, cnodes: list[Node], cidx: list[int]):
         """Transform axes, motion type of each coordinate and mobilizer of a joint,
-        from its type's builder in :data:`JOINT_BUILDERS`."""
-        kind = r["kind"]
-        if len(cidx) != JOINT_BUILDERS[kind].n_coordinates and JOINT_BUILDERS[kind].n_coordinates >= 0:
-            raise ModelError(
-                f"{r['node'].describe()}: a {kind} needs {JOINT_BUILDERS[kind].n_coordinates} coordinates, "
-                f"found {len(cidx)}")
-        return JOINT_BUILDERS[kind].build(self, r, cnodes, cidx)
-
+        from its type's entry in :data:`bonemech.model.joints.JOINT_TYPES`."""
+        return build_joint_axes(r["node"], cnodes, cidx, _XML_VALUES)
 
     # ---- constraints -------------------------------------------------------
     def read_constraints(self) -> list[CoordinateCoupler]:
@@ -808,164 +806,6 @@ class _Importer:
                     "actuator_defaults": defaults_templates(self.m.find("defaults"))},
         )
 
-
-
-# --- joint types: one table -------------------------------------------------------------
-@dataclass(frozen=True)
-class JointType:
-    """How one OpenSim joint type becomes a :class:`~bonemech.model.model.Joint`.
-
-    ``build(importer, raw, coordinate_nodes, coordinate_indices)`` returns
-    ``(axes, motion, mobilizer)``: the transform axes (a chain of one-coordinate
-    rotations then translations, as a CustomJoint's SpatialTransform), a dict
-    coordinate index -> ROTATIONAL/TRANSLATIONAL, and None or a mobilizer of
-    :mod:`bonemech.model.mobilizers` for motions that are no such chain.
-    ``n_coordinates`` is the number of coordinates the type needs (-1: any).
-    """
-
-    n_coordinates: int
-    build: object
-
-
-def _ident():
-    from bonemech.model.functions import LinearFunction
-
-    return LinearFunction(1.0, 0.0)
-
-
-def _axis_chain(*spec):
-    """A builder for fixed axis chains: spec items ("rotation"|"translation", axis (3,))."""
-
-    def build(imp, r, cnodes, cidx):
-        axes, motion = [], {}
-        for (kind, axis), k in zip(spec, cidx):
-            axes.append(TransformAxis(kind, np.asarray(axis, dtype=float), k, _ident()))
-            motion[k] = ROTATIONAL if kind == "rotation" else TRANSLATIONAL
-        return axes, motion, None
-
-    return build
-
-
-def _mobilizer_joint(make, kinds):
-    """A builder for joints moved by a mobilizer: ``make(joint_node)`` -> mobilizer."""
-
-    def build(imp, r, cnodes, cidx):
-        return [], {k: m for k, m in zip(cidx, kinds)}, make(r["node"])
-
-    return build
-
-
-def _positive3(j: Node, tag: str) -> tuple[float, float, float]:
-    v = _child_floats(j, tag, 3)
-    if not (v > 0).all():
-        raise ModelError(f"{j.find(tag).describe()}: the radii must be positive, found {j.find(tag).text!r}")
-    return tuple(float(x) for x in v)
-
-
-def _ellipsoid(j: Node):
-    from bonemech.model.mobilizers import EllipsoidMobilizer
-
-    return EllipsoidMobilizer(_positive3(j, "radii_x_y_z"))
-
-
-def _scapulothoracic(j: Node):
-    from bonemech.model.mobilizers import ScapulothoracicMobilizer
-
-    o = _child_floats(j, "scapula_winging_axis_origin", 2, [0.0, 0.0])
-    return ScapulothoracicMobilizer(
-        _positive3(j, "thoracic_ellipsoid_radii_x_y_z"), (float(o[0]), float(o[1])),
-        _child_float(j, "scapula_winging_axis_direction", 0.0))
-
-
-def _ball(j: Node):
-    from bonemech.model.mobilizers import BallMobilizer
-
-    return BallMobilizer()
-
-
-def _free(j: Node):
-    from bonemech.model.mobilizers import FreeMobilizer
-
-    return FreeMobilizer()
-
-
-def _custom_joint(imp, r, cnodes, cidx):
-    """CustomJoint: its SpatialTransform's six TransformAxis, each a function of one
-    coordinate (or constant); axes that never move are dropped."""
-    from bonemech.model.functions import Constant
-
-    j = r["node"]
-    ident = _ident()
-    motion: dict[int, str] = {}
-    st = r["st"]
-    if st is None:
-        raise ModelError(f"{j.describe()}: missing <SpatialTransform>")
-    axes = []
-    names = {c.name: k for c, k in zip(cnodes, cidx)}
-    for ta in st.children:
-        if ta.tag != "TransformAxis":
-            raise ModelError(f"{ta.describe()}: unsupported element in <SpatialTransform>")
-        nm = ta.name
-        if nm not in ("rotation1", "rotation2", "rotation3", "translation1", "translation2", "translation3"):
-            raise ModelError(f"{ta.describe()}: unexpected TransformAxis name {nm!r}")
-        axis = _child_floats(ta, "axis", 3)
-        cn = (ta.findtext("coordinates") or "").split()
-        if len(cn) > 1:
-            raise ModelError(
-                f"{ta.describe()}: a TransformAxis driven by several coordinates ({', '.join(cn)}) is not supported"
-            )
-        fnodes = [c for c in ta.children if c.tag not in ("coordinates", "axis")]
-        if len(cn) == 1:
-            if cn[0] not in names:
-                raise ModelError(
-                    f"{ta.describe()}: coordinate {cn[0]!r} is not a coordinate of joint {r['name']!r}"
-                )
-            k = names[cn[0]]
-            f = _function(fnodes[0]) if fnodes else ident
-        else:
-            k = -1
-            f = _function(fnodes[0]) if fnodes else Constant(0.0)
-        is_rot = nm.startswith("rotation")
-        if k < 0 and getattr(f, "is_constant", False) and float(np.asarray(f(0.0))) == 0.0:
-            continue  # an axis that never moves: contributes nothing
-        nrm = np.linalg.norm(axis)
-        if nrm < 1e-12:
-            raise ModelError(f"{ta.describe()}: axis is zero but the axis moves")
-        if k >= 0:
-            if is_rot:
-                motion[k] = ROTATIONAL
-            else:
-                motion.setdefault(k, TRANSLATIONAL)
-        axes.append((0 if is_rot else 1, nm, TransformAxis("rotation" if is_rot else "translation", axis / nrm, k, f,
-                                                           int(nm[-1]) - 1 if is_rot else -1)))
-    axes.sort(key=lambda t: (t[0], t[1]))
-    for c, k in zip(cnodes, cidx):
-        motion.setdefault(k, ROTATIONAL)
-    return [a for _, _, a in axes], motion, None
-
-
-_EX, _EY, _EZ = np.eye(3)
-_R, _T = ROTATIONAL, TRANSLATIONAL
-
-#: Joint type -> builder. To support a new OpenSim joint type, add one entry here (and, for
-#: a motion that is not a chain of one-coordinate axes, a mobilizer class in
-#: bonemech/model/mobilizers.py); nothing else needs to change: the importer refuses any
-#: type not listed, naming the supported ones.
-JOINT_BUILDERS: dict[str, JointType] = {
-    "CustomJoint": JointType(-1, _custom_joint),
-    "WeldJoint": JointType(0, _axis_chain()),
-    "PinJoint": JointType(1, _axis_chain(("rotation", _EZ))),
-    "SliderJoint": JointType(1, _axis_chain(("translation", _EX))),
-    "UniversalJoint": JointType(2, _axis_chain(("rotation", _EX), ("rotation", _EY))),
-    # Gimbal: Simbody's Gimbal mobilizer, u = the Euler angle rates
-    "GimbalJoint": JointType(3, _axis_chain(("rotation", _EX), ("rotation", _EY), ("rotation", _EZ))),
-    "PlanarJoint": JointType(3, _axis_chain(("rotation", _EZ), ("translation", _EX), ("translation", _EY))),
-    # Ball, Free, Ellipsoid: the rotational speeds are the angular velocity in F (Simbody u)
-    "BallJoint": JointType(3, _mobilizer_joint(_ball, (_R, _R, _R))),
-    "FreeJoint": JointType(6, _mobilizer_joint(_free, (_R, _R, _R, _T, _T, _T))),
-    "EllipsoidJoint": JointType(3, _mobilizer_joint(_ellipsoid, (_R, _R, _R))),
-    "ScapulothoracicJoint": JointType(4, _mobilizer_joint(_scapulothoracic, (_R, _R, _R, _R))),
-}
 
 
 def read_osim(path: str | Path, *, validate_muscles: bool = True, lenient: bool = False) -> Model:

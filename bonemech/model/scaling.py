@@ -38,7 +38,8 @@ import numpy as np
 
 from bonemech.errors import ModelError
 from bonemech.model.functions import LinearFunction, MultiplierFunction
-from bonemech.model.model import Body, Joint, Model, PathPoint, TransformAxis, WrapObject
+from bonemech.model.joints import JOINT_TYPES
+from bonemech.model.model import Body, Model, TransformAxis, WrapObject
 
 __all__ = ["scale_factors_from_models", "scale_model", "scale_inertia"]
 
@@ -225,7 +226,8 @@ def scale_model(model: Model, factors: Mapping[str, object], *, mass: float | No
     for j in model.joints:
         sp, sc = sf.get(j.parent), sf.get(j.child)
         axes = list(j.axes)
-        if sp is not None and j.kind == "CustomJoint":
+        jt = JOINT_TYPES.get(j.kind)
+        if sp is not None and jt is not None and jt.scales_translation_functions:
             new = []
             for ax in axes:
                 f = ax.function
