@@ -57,6 +57,7 @@ import numpy as np
 
 from bonemech.errors import DataError
 from bonemech.io.external_loads import check_opensim_name
+from bonemech.io.values import XML_BOOL, parse_bool
 from bonemech.io.xml import Node, parse_xml
 
 __all__ = [
@@ -286,12 +287,7 @@ class _Props:
         n = self.raw(tag)
         if n is None:
             return default
-        v = n.text.strip().lower()
-        if v in ("true", "1"):
-            return True
-        if v in ("false", "0"):
-            return False
-        raise DataError(f"{n.describe()} in {self.node.describe()}: expected true or false, found {n.text!r}")
+        return parse_bool(n.text, f"{n.describe()} in {self.node.describe()}", XML_BOOL)
 
     def vec3(self, tag: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
         n = self.raw(tag)

@@ -34,6 +34,7 @@ import numpy as np
 
 from bonemech.errors import DataError
 from bonemech.io.storage import Storage, read_storage, write_storage
+from bonemech.io.values import YES_NO_BOOL, parse_bool
 from bonemech.io.xml import Node, parse_xml
 
 __all__ = [
@@ -327,12 +328,7 @@ def _bool(node: Node, tag: str, default: bool) -> bool:
     n = node.find(tag)
     if n is None:
         return default
-    v = n.text.strip().lower()
-    if v in ("true", "1", "yes"):
-        return True
-    if v in ("false", "0", "no"):
-        return False
-    raise DataError(f"{n.describe()}: expected true or false, found {n.text!r}")
+    return parse_bool(n.text, n.describe(), YES_NO_BOOL)
 
 
 def _resolve_path(folder: Path, value: str) -> Path:

@@ -8,6 +8,7 @@ lives in the io layer; :mod:`bonemech.muscle.curves` re-exports it.
 from __future__ import annotations
 
 from bonemech.errors import ModelError
+from bonemech.io.values import TRUE_FALSE, parse_bool
 
 __all__ = ["curve_parameters_from_xml"]
 
@@ -69,10 +70,7 @@ def _xml_value(node, key):
     text = node.text
     where = node.describe() if hasattr(node, "describe") else f"<{node.tag}>"
     if key in _BOOL_KEYS:
-        low = text.strip().lower()
-        if low not in ("true", "false"):
-            raise ModelError(f"{where}: expected 'true' or 'false', found {text!r}; fix the value")
-        return low == "true"
+        return parse_bool(text, where, TRUE_FALSE, error=ModelError)
     try:
         return float(text)
     except ValueError:

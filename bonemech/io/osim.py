@@ -38,6 +38,7 @@ import numpy as np
 from bonemech.errors import BonemechError, ModelError
 from bonemech.io.actuators import actuator_type, defaults_templates
 from bonemech.io.xml import Node, parse_xml
+from bonemech.io.values import XML_BOOL, parse_bool
 from bonemech.model.model import (
     ROTATIONAL,
     Body,
@@ -120,12 +121,7 @@ def _child_bool(parent: Node, tag: str, default: bool = False) -> bool:
     t = parent.findtext(tag)
     if t is None or t == "":
         return default
-    t = t.strip().lower()
-    if t in ("true", "1"):
-        return True
-    if t in ("false", "0"):
-        return False
-    raise ModelError(f"{parent.find(tag).describe()}: expected true or false, found {t!r}")
+    return parse_bool(t, parent.find(tag).describe(), XML_BOOL, error=ModelError)
 
 
 def _as_opensim_upgrade_writes(v: np.ndarray) -> np.ndarray:

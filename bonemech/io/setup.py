@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bonemech.errors import DataError
+from bonemech.io.values import XML_BOOL, parse_bool
 from bonemech.io.xml import Node, parse_xml
 
 __all__ = [
@@ -242,12 +243,7 @@ class _Fields:
         n = self.node.find(tag)
         if n is None or not n.text:
             return default
-        v = n.text.lower()
-        if v in ("true", "1"):
-            return True
-        if v in ("false", "0"):
-            return False
-        raise DataError(f"{n.describe()}: expected true or false, found {n.text!r}")
+        return parse_bool(n.text, n.describe(), XML_BOOL)
 
     def path(self, tag: str, what: str, *, required: bool = False, must_exist: bool = True) -> str | None:
         v = self.text(tag)

@@ -43,6 +43,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from bonemech.errors import BonemechWarning, DataError
+from bonemech.io.values import YES_NO_BOOL, bool_value
 
 __all__ = [
     "Storage",
@@ -211,12 +212,7 @@ _OLD_KEYS = ("datacolumns", "datarows", "range")
 
 
 def _parse_bool(value: str) -> bool | None:
-    v = value.strip().lower()
-    if v in ("yes", "true", "1"):
-        return True
-    if v in ("no", "false", "0"):
-        return False
-    return None
+    return bool_value(value, YES_NO_BOOL)
 
 
 #: Two time stamps closer than this fraction of the median step are one sample written twice

@@ -33,6 +33,7 @@ from typing import ClassVar, Mapping
 import numpy as np
 
 from bonemech.errors import DataError
+from bonemech.io.values import SWITCH_BOOL, bool_value
 from bonemech.qp.problem import StaticOptimizationProblem
 
 __all__ = [
@@ -459,11 +460,9 @@ _BENDING_DEFAULTS = {"A": "bending_A", "b": "bending_b"}
 
 
 def _parse_value(text: str):
-    low = text.lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
+    flag = bool_value(text, SWITCH_BOOL)
+    if flag is not None:
+        return flag
     try:
         return float(text)
     except ValueError:

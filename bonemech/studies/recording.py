@@ -45,6 +45,7 @@ import numpy as np
 
 from bonemech.errors import DataError
 from bonemech.io.outputs import write_text as _write_text
+from bonemech.io.values import YES_NO_BOOL, bool_value
 
 MARKER_NAMES = ("ankle", "knee", "hip", "shoulder")
 CSV_COLUMNS = ("time", "ankle_x", "ankle_y", "knee_x", "knee_y", "hip_x", "hip_y", "shoulder_x", "shoulder_y",
@@ -118,7 +119,7 @@ class Recording:
 
     @property
     def synthetic(self) -> bool:
-        return str(self.meta.get("synthetic", "no")).lower() in ("yes", "true", "1")
+        return bool_value(str(self.meta.get("synthetic", "no")), YES_NO_BOOL) is True
 
     def body_mass(self, gravity: float = 9.80665) -> float:
         """Mass from the mean vertical force, or the file's ``mass_kg``."""
