@@ -69,7 +69,7 @@ import numpy as np
 
 from bonemech.bones.definition import Bone
 from bonemech.errors import DataError
-from bonemech.mechanics.body_wrenches import BodyWrenches, muscle_unit_wrenches, subtree_matrix
+from bonemech.mechanics.body_wrenches import BodyWrenches, com_inertial_wrench, muscle_unit_wrenches, subtree_matrix
 from bonemech.model.model import Model
 
 COMPONENTS = ("shear_x", "shear_y", "axial", "bending_x", "bending_y", "torsion")
@@ -215,9 +215,7 @@ def _portion_nonmuscle(ctx: BoneContext, bone: Bone, s: np.ndarray, tie: np.ndar
     al = bm.alpha[:, b][:, None, :]
     aP = bm.com_acc[:, b][:, None, :] + np.cross(al, r) + np.cross(w, np.cross(w, r))
     lin = mD[..., None] * aP
-    IG = R @ body.inertia @ np.transpose(R, (0, 2, 1))
-    Iw = np.einsum("fij,fj->fi", IG, bm.omega[:, b])
-    rot = np.einsum("fij,fj->fi", IG, bm.alpha[:, b]) + np.cross(bm.omega[:, b], Iw)
+    _, rot = com_inertial_wrench(m, body.inertia, R, bm.com_acc[:, b], bm.omega[:, b], bm.alpha[:, b])
     frac = mD / m
     g = ctx.wrenches.gravity[:, b, :3] / m  # gravity acceleration used for this body
     grav = mD[..., None] * g[:, None, :]

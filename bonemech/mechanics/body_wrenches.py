@@ -26,6 +26,37 @@ def _wrench(force: np.ndarray, point: np.ndarray) -> np.ndarray:
     return np.concatenate([force, np.cross(point, force)], axis=-1)
 
 
+def com_inertial_wrench(mass, inertia, R, acc, omega, alpha) -> tuple[np.ndarray, np.ndarray]:
+    """Newton-Euler inertial wrench of rigid bodies about their centres of mass, in ground.
+
+    ``force = m a`` and ``moment = I_G alpha + omega x (I_G omega)`` with ``I_G = R I R^T``
+    the inertia about the centre of mass expressed in ground. Leading dimensions ``...`` (e.g.
+    (F, B) or (F,)) broadcast.
+
+    Parameters
+    ----------
+    mass : float or ndarray (...)
+        kg.
+    inertia : ndarray (..., 3, 3)
+        About the centre of mass, in the body frame, kg m^2.
+    R : ndarray (..., 3, 3)
+        Body orientation in ground.
+    acc : ndarray (..., 3)
+        Acceleration of the centre of mass (gravity subtracted where the caller wants it), m/s^2.
+    omega, alpha : ndarray (..., 3)
+        Angular velocity (rad/s) and acceleration (rad/s^2) in ground.
+
+    Returns
+    -------
+    force, moment : ndarray (..., 3)
+        N and N m (the moment about the centre of mass).
+    """
+    IG = np.einsum("...ij,...jk,...lk->...il", R, inertia, R)
+    Iw = np.einsum("...ij,...j->...i", IG, omega)
+    moment = np.einsum("...ij,...j->...i", IG, alpha) + np.cross(omega, Iw)
+    return np.asarray(mass, dtype=float)[..., None] * acc, moment
+
+
 def inertial_wrenches(model: Model, bm, gravity: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Inertial wrench (F, B, 6) (rate of change of momentum) and gravity wrench (F, B, 6).
 
@@ -34,10 +65,8 @@ def inertial_wrenches(model: Model, bm, gravity: np.ndarray | None = None) -> tu
     g = model.gravity if gravity is None else np.asarray(gravity, dtype=float)
     mass = np.array([b.mass for b in model.bodies])
     Ic = np.array([b.inertia for b in model.bodies])
-    IG = np.einsum("fbij,bjk,fblk->fbil", bm.R, Ic, bm.R)
-    lin = mass[None, :, None] * bm.com_acc
-    Iw = np.einsum("fbij,fbj->fbi", IG, bm.omega)
-    ang = np.einsum("fbij,fbj->fbi", IG, bm.alpha) + np.cross(bm.omega, Iw) + np.cross(bm.com, lin)
+    lin, rot = com_inertial_wrench(mass, Ic, bm.R, bm.com_acc, bm.omega, bm.alpha)
+    ang = rot + np.cross(bm.com, lin)
     inertial = np.concatenate([lin, ang], axis=-1)
     wg = mass[None, :, None] * np.broadcast_to(g, bm.com.shape)
     grav = _wrench(wg, bm.com)

@@ -28,6 +28,7 @@ import numpy as np
 from bonemech.errors import DataError
 from bonemech.geometry.kinematics import (advance_coordinates, check_coordinates, complete_coordinates,
                                           forward_kinematics, function_based_bias_defect)
+from bonemech.mechanics.body_wrenches import com_inertial_wrench
 from bonemech.model.model import Model
 
 _H = 1e-5
@@ -190,16 +191,9 @@ def inverse_dynamics(
     ext = external_body_loads(model, external_loads, time if time is not None else np.zeros(F), kin)
     mass = np.array([b.mass for b in model.bodies])  # (B,)
     Ic = np.array([b.inertia for b in model.bodies])  # (B, 3, 3)
-    IG = np.einsum("fbij,bjk,fblk->fbil", bm.R, Ic, bm.R)
-    lin = mass[None, :, None] * (bm.com_acc - g)
+    lin, rot = com_inertial_wrench(mass, Ic, bm.R, bm.com_acc - g, bm.omega, bm.alpha)
     Fb = lin - ext.force
-    Iw = np.einsum("fbij,fbj->fbi", IG, bm.omega)
-    Mb = (
-        np.einsum("fbij,fbj->fbi", IG, bm.alpha)
-        + np.cross(bm.omega, Iw)
-        + np.cross(bm.com, lin)
-        - ext.moment
-    )
+    Mb = rot + np.cross(bm.com, lin) - ext.moment
     A = model.coordinate_affects_body.astype(float)
     tau = np.einsum("cb,fcd,fbd->fc", A, kin.omega, Mb) + np.einsum("cb,fcd,fbd->fc", A, kin.vel, Fb)
     if model.couplers:

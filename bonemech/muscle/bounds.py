@@ -135,9 +135,9 @@ def static_optimization_capacity(params, curves, l_mtu, v_mtu, *, opensim_defect
         N along the tendon, m, -, m/s (cos_pennation and fiber_velocity of the
         fibre's true pennation angle).
     """
-    from bonemech.muscle.pennation import (minimum_fiber_length, minimum_fiber_length_along_tendon,
-                                           parallelogram_height, pennation_angle,
-                                           pennation_minimum_fiber_length)
+    from bonemech.muscle.pennation import (fiber_length_from_along_tendon, minimum_fiber_length,
+                                           minimum_fiber_length_along_tendon, parallelogram_height,
+                                           pennation_angle, pennation_minimum_fiber_length)
 
     l = np.asarray(l_mtu, float)
     lo = np.asarray(params.optimal_fiber_length, float)
@@ -148,7 +148,7 @@ def static_optimization_capacity(params, curves, l_mtu, v_mtu, *, opensim_defect
     millard, degroote = fam == "millard2012", fam == "degroote2016"
     pen_min = pennation_minimum_fiber_length(params)
     x = l - np.asarray(params.tendon_slack_length, float)
-    root = np.sqrt(h * h + x * x)
+    root = fiber_length_from_along_tendon(x, h)
     lm = np.where(degroote | (x >= minimum_fiber_length_along_tendon(params)), root, pen_min)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos_dg = np.where(root > 0, x / root, 1.0)

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonemech.errors import DataError, ModelError, SolverError
+from bonemech.muscle.pennation import along_tendon_length, fiber_length_from_along_tendon, parallelogram_height
 from bonemech.muscle.activation import (
     activation_step,
     check_frames_muscles,
@@ -64,12 +65,6 @@ def validate(params) -> None:
     from bonemech.muscle.pennation import validate_muscle_parameters
 
     validate_muscle_parameters(params)
-
-
-def _pen_height(params) -> np.ndarray:
-    return np.asarray(params.optimal_fiber_length, float) * np.sin(
-        np.asarray(params.pennation_angle_at_optimal, float)
-    )
 
 
 def check_lengths(params, l_mtu, v_mtu=None, time=None):
@@ -119,9 +114,9 @@ def rigid_tendon_fiber_kinematics(params, l_mtu, v_mtu=None):
     (OpenSim MuscleFixedWidthPennationModel::calcFiberLength / calcFiberVelocity
     with zero tendon velocity). Returns (l_M, cos_alpha, v_M or None).
     """
-    h = _pen_height(params)
+    h = parallelogram_height(params)
     x = l_mtu - np.asarray(params.tendon_slack_length, float)
-    lm = np.sqrt(h * h + x * x)
+    lm = fiber_length_from_along_tendon(x, h)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos_a = np.where(lm > 0, x / lm, 1.0)
     v = None if v_mtu is None else v_mtu * cos_a
@@ -130,9 +125,9 @@ def rigid_tendon_fiber_kinematics(params, l_mtu, v_mtu=None):
 
 def passive_force_along_tendon(params, curves, lm) -> np.ndarray:
     """``F_max f_PE(l_M / l_o) cos(alpha)`` (N), as :func:`fiber_forces` computes it, alone."""
-    h = _pen_height(params)
+    h = parallelogram_height(params)
     lm = np.maximum(lm, h * (1 + 1e-12))
-    cos_a = np.sqrt(np.maximum(lm * lm - h * h, 0.0)) / lm
+    cos_a = along_tendon_length(lm, h) / lm
     F0 = np.asarray(params.max_isometric_force, float)
     return F0 * curves.passive_force_length(lm / np.asarray(params.optimal_fiber_length, float)) * cos_a
 
@@ -141,9 +136,9 @@ def fiber_forces(params, curves, lm, activation, v_fiber=None, l_mtu=None) -> Fi
     """Fibre and tendon forces for a given fibre length and velocity (all vectorised)."""
     lo = np.asarray(params.optimal_fiber_length, float)
     F0 = np.asarray(params.max_isometric_force, float)
-    h = _pen_height(params)
+    h = parallelogram_height(params)
     lm = np.maximum(lm, h * (1 + 1e-12))
-    cos_a = np.sqrt(np.maximum(lm * lm - h * h, 0.0)) / lm
+    cos_a = along_tendon_length(lm, h) / lm
     ln = lm / lo
     fl = curves.active_force_length(ln)
     if v_fiber is None:
@@ -211,7 +206,7 @@ class _Residual:
         self.F0 = np.asarray(params.max_isometric_force, float)
         self.ls = np.asarray(params.tendon_slack_length, float)
         self.vmax_lo = np.asarray(params.max_contraction_velocity, float) * self.lo
-        self.h = _pen_height(params)
+        self.h = parallelogram_height(params)
         self.h2 = self.h * self.h
         self.inv_lo = 1.0 / self.lo
         self.inv_ls = 1.0 / self.ls
@@ -275,7 +270,7 @@ def _bracket(res, l_mtu, shape):
     """Initial bracket [h, rigid-tendon length] of the fibre length (see _solve_fiber_length)."""
     lo, h = res.lo, res.h
     x = l_mtu - res.ls
-    lm_hi = np.maximum(np.sqrt(h * h + x * x), 1e-3 * lo) * (1 + 1e-12)
+    lm_hi = np.maximum(fiber_length_from_along_tendon(x, h), 1e-3 * lo) * (1 + 1e-12)
     lm_lo = np.broadcast_to(np.maximum(h * (1 + 1e-9), 1e-3 * lo), shape)
     return np.minimum(lm_lo, lm_hi * (1 - 1e-9)), lm_hi
 
@@ -397,9 +392,9 @@ def _shared_fiber_speed(params, curves, l_mtu, lm, activation, v_mtu, v_prev):
     lo = np.asarray(params.optimal_fiber_length, float)
     F0 = np.asarray(params.max_isometric_force, float)
     ls = np.asarray(params.tendon_slack_length, float)
-    h = _pen_height(params)
+    h = parallelogram_height(params)
     a = np.asarray(activation, float)
-    x = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
+    x = along_tendon_length(lm, h)
     cos_a = x / lm
     ln = lm / lo
     # fibre stiffness along the tendon (OpenSim calcDFmDlce, calcDFmATDlce * cos(alpha)),

@@ -28,7 +28,8 @@ import numpy as np
 
 from bonemech.errors import DataError
 from bonemech.muscle.activation import activation_step, check_frames_muscles, time_constants
-from bonemech.muscle.contraction import _pen_height, check_lengths, get_curves, validate
+from bonemech.muscle.contraction import check_lengths, get_curves, validate
+from bonemech.muscle.pennation import along_tendon_length, fiber_length_from_along_tendon, parallelogram_height
 
 _BISECT = 60
 
@@ -40,10 +41,10 @@ def fiber_length_from_tendon_force(params, curves, l_mtu, tendon_force) -> np.nd
     """
     F0 = np.asarray(params.max_isometric_force, float)
     ls = np.asarray(params.tendon_slack_length, float)
-    h = _pen_height(params)
+    h = parallelogram_height(params)
     lt = ls * curves.tendon_force_length_inverse(np.maximum(tendon_force, 0.0) / F0)
     x = np.maximum(l_mtu - lt, 0.0)
-    return np.sqrt(h * h + x * x)
+    return fiber_length_from_along_tendon(x, h)
 
 
 def activation_from_force(params, curves, fiber_length, fiber_velocity, force) -> tuple[np.ndarray, np.ndarray]:
@@ -54,9 +55,9 @@ def activation_from_force(params, curves, fiber_length, fiber_velocity, force) -
     """
     lo = np.asarray(params.optimal_fiber_length, float)
     F0 = np.asarray(params.max_isometric_force, float)
-    h = _pen_height(params)
+    h = parallelogram_height(params)
     lm = np.maximum(fiber_length, h * (1 + 1e-12))
-    cos_a = np.sqrt(np.maximum(lm * lm - h * h, 0.0)) / lm
+    cos_a = along_tendon_length(lm, h) / lm
     ln = lm / lo
     fl = curves.active_force_length(ln)
     fpe = curves.passive_force_length(ln)

@@ -74,6 +74,19 @@ def parallelogram_height(params) -> np.ndarray:
     )
 
 
+def fiber_length_from_along_tendon(l_along, h):
+    """Fibre length ``sqrt(h^2 + l_along^2)`` (m) from its projection on the tendon ``l_along``
+    (m) and the panel height ``h`` (:func:`parallelogram_height`): the fixed-width pennation
+    model (MuscleFixedWidthPennationModel::calcFiberLength, without its clamp)."""
+    return np.sqrt(h * h + l_along * l_along)
+
+
+def along_tendon_length(l_fiber, h):
+    """The fibre's projection on the tendon ``l cos(alpha) = sqrt(max(l^2 - h^2, 0))`` (m), the
+    inverse of :func:`fiber_length_from_along_tendon` (0 for a fibre shorter than ``h``)."""
+    return np.sqrt(np.maximum(l_fiber * l_fiber - h * h, 0.0))
+
+
 def pennation_minimum_fiber_length(params) -> np.ndarray:
     """The pennation model's minimum fibre length, shape (n_muscles,), m.
 
@@ -204,7 +217,7 @@ def fiber_length_from_mtu(l_mtu, l_tendon, params, min_fiber_length=None) -> np.
     lmin_at = minimum_fiber_length_along_tendon(params, lmin)
     h = parallelogram_height(params)
     l_at = lm - lt
-    return np.where(l_at >= lmin_at, np.sqrt(h * h + l_at * l_at), lmin + 0.0 * l_at)
+    return np.where(l_at >= lmin_at, fiber_length_from_along_tendon(l_at, h), lmin + 0.0 * l_at)
 
 
 def fiber_velocity_from_along_tendon(v_along, l_fiber, params) -> np.ndarray:

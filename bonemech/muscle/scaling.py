@@ -250,6 +250,7 @@ def nonlinear_scaling(generic: Model, scaled: Model, *, points_per_coordinate: i
     Returns the parameters (and a :class:`NonlinearFit` with ``return_fit``).
     """
     from bonemech.muscle.contraction import equilibrium_fiber_length
+    from bonemech.muscle.pennation import along_tendon_length, parallelogram_height
 
     _same_muscles(generic, scaled)
     if tendon not in ("rigid", "equilibrium"):
@@ -280,8 +281,8 @@ def nonlinear_scaling(generic: Model, scaled: Model, *, points_per_coordinate: i
             valid = x > 0
         else:
             lm = equilibrium_fiber_length(sub, None, Lg, activation)
-            h = ofl[mus] * np.sin(np.asarray(gp.pennation_angle_at_optimal, float)[mus])
-            xc = np.sqrt(np.maximum(lm * lm - h * h, 0.0))
+            h = parallelogram_height(gp)[mus]
+            xc = along_tendon_length(lm, h)
             x = xc / ofl[mus]
             lt = (Lg - xc) / tsl[mus]
             valid = (x > 0) & (lt > 0)

@@ -148,3 +148,16 @@ def test_maximum_pennation_angle_from_curve_parameters():
     bad = make(cps=[{"maximum_pennation_angle": 2.0}, {}, {}, {}], names=["a", "b", "c", "d"])
     with pytest.raises(ModelError, match=r"muscle 'a': maximum_pennation_angle must be in \[0, pi/2\]"):
         pn.validate_muscle_parameters(bad)
+
+
+def test_fiber_length_and_its_projection_are_inverse_and_match_the_angle():
+    """The one home of the fixed-width geometry: l = sqrt(h^2 + x^2), x = l cos(alpha) with
+    sin(alpha) = h / l (closed form), and a fibre shorter than h projects to 0."""
+    from bonemech.muscle.pennation import along_tendon_length, fiber_length_from_along_tendon
+
+    h = np.array([0.0, 0.01, 0.03])
+    x = np.array([0.1, 0.05, 0.02])
+    lm = fiber_length_from_along_tendon(x, h)
+    np.testing.assert_allclose(lm * np.cos(np.arcsin(h / lm)), x, rtol=1e-14)
+    np.testing.assert_allclose(along_tendon_length(lm, h), x, rtol=1e-14)
+    assert along_tendon_length(np.array([0.01]), np.array([0.02]))[0] == 0.0
