@@ -96,20 +96,6 @@ def muscle_body_wrenches(model: Model, lines: ForceLines, tension: np.ndarray) -
     return out
 
 
-def actuator_body_wrenches(model: Model, actuators, kin, actuator_forces: np.ndarray) -> np.ndarray:
-    """(F, B, 6) wrenches of Point and Torque actuators for their forces (F, A) (N or N m).
-
-    CoordinateActuators are generalized (mobility) forces, not body loads: they
-    are left out here and enter the generalized-force balance instead.
-    """
-    from bonemech.mechanics.actuators import actuator_body_loads
-
-    out = np.zeros((kin.q.shape[0], model.n_bodies, 6))
-    for b, W, _ in actuator_body_loads(model, actuators, kin, actuator_forces):
-        out[:, b] += W
-    return out
-
-
 @dataclass(frozen=True)
 class BodyWrenches:
     """Per-body wrenches (F, B, 6), ground axes, moments about the ground origin."""

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonemech.errors import DataError, ModelError, SolverError
+from bonemech.errors import DataError, SolverError
 from bonemech.muscle.pennation import along_tendon_length, fiber_length_from_along_tendon, parallelogram_height
 from bonemech.muscle.activation import (
     activation_step,

@@ -203,7 +203,6 @@ _DG_C1, _DG_C2, _DG_C3 = 0.200, 1.0, 0.200  # tendon curve (c2 = 1, c3 = 0.2 as 
 # Force-velocity, d1 and d4 re-solved in OpenSim so that f(-1) = 0 and f(0) = 1.
 _DG_D1, _DG_D2, _DG_D3, _DG_D4 = -0.3211346127989808, -8.149, -0.374, 0.8825327733249912
 _DG_MIN_NORM_FIBER_LENGTH = 0.2
-_DG_MAX_NORM_FIBER_LENGTH = 1.8
 
 
 class _DeGroote(_FusedKernels):

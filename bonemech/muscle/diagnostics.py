@@ -31,7 +31,8 @@ def operating_region(norm_fiber_length) -> np.ndarray:
     """Region code per element: 0 steep ascending (< 0.75), 1 shallow ascending
     [0.75, 0.95), 2 plateau [0.95, 1.05], 3 descending (> 1.05). Names in ``REGIONS``."""
     x = np.asarray(norm_fiber_length, float)
-    return np.where(x < 0.75, 0, np.where(x < 0.95, 1, np.where(x <= 1.05, 2, 3)))
+    e0, e1, e2 = REGION_EDGES
+    return np.where(x < e0, 0, np.where(x < e1, 1, np.where(x <= e2, 2, 3)))
 
 
 def passive_moment(R, passive_force) -> np.ndarray:

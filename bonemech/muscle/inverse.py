@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonemech.errors import DataError
 from bonemech.muscle.activation import activation_step, check_frames_muscles, time_constants
 from bonemech.muscle.contraction import check_lengths, get_curves, validate
 from bonemech.muscle.pennation import along_tendon_length, fiber_length_from_along_tendon, parallelogram_height

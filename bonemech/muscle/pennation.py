@@ -34,11 +34,9 @@ muscles), typically ``(n_frames, n_muscles)``.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from bonemech.errors import DataError, ModelError
+from bonemech.errors import DataError
 
 __all__ = [
     "DEFAULT_MAXIMUM_PENNATION_ANGLE",

@@ -187,8 +187,7 @@ def solve_static_optimization(
     cost = parse_cost(cost, arrays)
     solver = check_solver(solver)
     terms = cost.terms(problem)
-    F, M, A, C, N = (problem.n_frames, problem.n_muscles, problem.n_actuators, problem.n_coords,
-                     problem.n_unknowns)
+    F, C, N = problem.n_frames, problem.n_coords, problem.n_unknowns
     B, c = problem.equality()
     lo, hi = problem.lower, problem.upper
     scale = np.maximum(1.0, np.abs(c).max(axis=1))

@@ -26,7 +26,6 @@ Shapes: time (F,), passive forces (F, M), moments (F, C), contributions (F, M, C
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence

@@ -32,10 +32,9 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import tempfile
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
@@ -45,9 +44,7 @@ from bonemech.errors import DataError, ModelError
 
 MODEL_DIR = "standing2d"
 MODEL_FILE = "standing2d.osim"
-SIDECAR_FILE = "standing2d.sidecar.json"
 
-GRAVITY = 9.80665
 
 #: Winter (2009), Table 4.1: segment mass / body mass, centre of mass / segment length from the proximal end,
 #: and Dempster's segment density (kg/m^3). HAT: from the greater trochanter towards the glenohumeral joint.
