@@ -245,6 +245,12 @@ def joint_reactions(model, coordinates, forces, **options):
     forces : str, Path or Storage
     **options
         ``joints``, ``on``, ``frame``, ``external_loads``, ``actuators``, ``out``, ...
+
+    Returns
+    -------
+    JointReactions
+        ``time`` (F,) and one reaction per joint (force, moment, point (F, 3)); it unpacks as
+        ``time, reactions``.
     """
     from bonemech.workflows import joint_reaction_files
 

@@ -503,6 +503,20 @@ class BatchResult:
             return 130
         return 3 if (self.failed or self.unsolved) else 0
 
+    def write(self, out: str | Path) -> list[Path]:
+        """Write ``batch_summary.csv`` (:attr:`summary`, as :func:`batch` writes it) into the folder
+        ``out``. Each trial's own files are written by its worker into ``<out>/<trial>/``.
+        Returns ``[file]``."""
+        from bonemech.io.outputs import write_table
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        return [write_table(out / SUMMARY, self.summary, float_format="%.10g", na_rep="")]
+
+    def to_dataframe(self):
+        """The per-trial summary (a copy of :attr:`summary`): one row per trial, input order."""
+        return self.summary.copy()
+
 
 _FIRST = ["trial", "status", "error", "frames", "frames_optimal", "frames_infeasible", "frames_solver_failed",
           "frames_interrupted", "jr_frames_missing", "seconds", "folder", "source", "spec_sha256", "warnings"]

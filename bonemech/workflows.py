@@ -226,6 +226,19 @@ class MuscleAnalysis:
             )
         return [Path(f) for f in files]
 
+    def to_dataframe(self):
+        """Tidy table, one row per time and muscle: ``time``, ``muscle``, ``length`` (m),
+        ``speed`` (m/s), then ``moment_arm/<coordinate>`` (m, or dimensionless for a
+        translational coordinate)."""
+        import pandas as pd
+
+        F, M = self.length.shape
+        cols = {"time": np.repeat(self.time, M), "muscle": np.tile(np.array(self.muscles, dtype=object), F),
+                "length": self.length.reshape(-1), "speed": self.speed.reshape(-1)}
+        for k, c in enumerate(self.coordinates):
+            cols[f"moment_arm/{c}"] = self.moment_arms[:, :, k].reshape(-1)
+        return pd.DataFrame(cols)
+
 
 def muscle_analysis(
     model: str | Path | Model,
@@ -293,16 +306,28 @@ class InverseDynamicsResult:
     labels: tuple[str, ...]
     generalized_forces: np.ndarray
 
-    def write(self, path: str | Path) -> Path:
+    def write(self, out: str | Path) -> list[Path]:
+        """Write the generalized forces as OpenSim's InverseDynamicsTool does (time, then one
+        column per coordinate, ``<coordinate>_moment`` / ``_force``): into ``out`` itself when
+        it names a file (a name with a suffix, e.g. ``id.sto``, as ``bonemech id --out``), else
+        into the folder ``out`` (an existing folder or a name without a suffix) as
+        ``inverse_dynamics.sto`` (as ``bonemech run`` does). Returns ``[file]``."""
         from bonemech.io.storage import write_storage
 
-        path = Path(path)
-        if path.is_dir():
-            raise DataError(f"out {str(path)!r}: an existing folder; give the file to write (e.g. {path / 'inverse_dynamics.sto'})")
+        path = Path(out)
+        if not path.suffix or path.is_dir():
+            path = path / "inverse_dynamics.sto"
         path.parent.mkdir(parents=True, exist_ok=True)
-        return Path(
-            write_storage(path, self.time, self.labels, self.generalized_forces, name="Inverse Dynamics Generalized Forces")
-        )
+        return [Path(write_storage(path, self.time, self.labels, self.generalized_forces,
+                                   name="Inverse Dynamics Generalized Forces"))]
+
+    def to_dataframe(self):
+        """One row per frame: ``time`` (s), then one column per generalized force (N m or N)."""
+        import pandas as pd
+
+        cols = {"time": self.time}
+        cols.update({lab: self.generalized_forces[:, k] for k, lab in enumerate(self.labels)})
+        return pd.DataFrame(cols)
 
 
 def inverse_dynamics_files(
@@ -505,38 +530,49 @@ class StaticOptimizationRun:
     sections: object = None  # SectionLoads when bones were asked for
     spec: str = ""
     summary: object = None  # per-bone peaks at the diaphysis levels (bonemech.bones.summary), body weights
+    name: str = ""  # prefix of the .sto files (the model's name, or the setup's tool name)
+
+    def write(self, out: str | Path, *, figures: bool = True) -> list[Path]:
+        """Write what ``bonemech so`` writes into the folder ``out``:
+        ``<name>_StaticOptimization_activation.sto`` and ``..._force.sto`` (frames without a
+        solution left out and listed in the header), and with bones the section tables
+        ``<bone>.csv``, with ``figures`` their ``<bone>_profile.png`` and
+        ``<bone>_time_course.png``, and ``bone_summary.csv``. Returns the files."""
+        return _write_so_files(out, self.result, self.name or "bonemech", self.sections, self.summary,
+                               figures=figures)
+
+    def to_dataframe(self):
+        """The solution, one row per frame (:meth:`bonemech.qp.results.StaticOptimizationResult.to_dataframe`);
+        the section loads are ``sections.to_dataframe()``."""
+        return self.result.to_dataframe()
+
+
+def _write_so_files(out, result, prefix: str, sections=None, summary=None, *, figures: bool = True) -> list[Path]:
+    """The files of a static-optimization run (see :meth:`StaticOptimizationRun.write`)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = result.write(out, prefix)
+    if sections is not None:
+        files += write_section_tables(sections, out, figures=figures)
+        if summary is not None:
+            files.append(_write_summary(summary, out / "bone_summary.csv"))
+    return files
 
 
 def write_section_tables(sections, out: str | Path, *, figures: bool = True, units: str = "N") -> list[Path]:
-    """``<bone>.csv`` per bone (one row per time and station; the values of frames without a
-    solution are empty) and, with ``figures``, ``<bone>_profile.png`` and
-    ``<bone>_time_course.png`` (none for a bone without any result). Each file is written
-    atomically (:func:`bonemech.io.outputs.atomic_file`).
+    """``<bone>.csv`` per bone (:meth:`bonemech.bones.section_loads.SectionLoads.write`: one row
+    per time and station; the values of frames without a solution are empty) and, with
+    ``figures``, ``<bone>_profile.png`` and ``<bone>_time_course.png`` (none for a bone without
+    any result). Each file is written atomically (:func:`bonemech.io.outputs.atomic_file`).
 
     ``units`` "N" keeps the plain column names (N and N m); in body weights
     ("BW", "BW.cm", "BW.mm") every load column names its unit, e.g.
     ``axial [BW]``, ``bending_y [BW cm]``."""
-    from bonemech.io.outputs import atomic_file
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    df = sections.to_dataframe(units=units)
-    u = df.attrs["units"]
-    if u["force"] != "N":
-        from bonemech.bones.section_loads import FORCE_COMPONENTS
-
-        ren = {c: f"{c} [{u['force'] if c in FORCE_COMPONENTS or c == 'inconsistency_force' else u['moment']}]"
-               for c in df.columns if c not in ("time", "bone", "station", "position", "edge_frame")}
-        df = df.rename(columns=ren)
-    files = []
-    for bone in sections.bones:
-        f = out / f"{bone}.csv"
-        with atomic_file(f) as tmp:
-            _write_csv(df[df["bone"] == bone], tmp)
-        files.append(f)
+    files = sections.write(out, units=units)
     if figures:
         from bonemech import plots
 
+        out = Path(out)
         for i, bone in enumerate(sections.bones):
             if not np.isfinite(sections.loads[:, i]).any():
                 continue  # no frame has a result: nothing to draw
@@ -544,35 +580,6 @@ def write_section_tables(sections, out: str | Path, *, figures: bool = True, uni
             files.append(plots.save(plots.section_time_course(sections, bone, units=units),
                                     out / f"{bone}_time_course.png"))
     return files
-
-
-def _write_csv(df, path, float_format: str = "%.9g") -> None:
-    """``df.to_csv(path, index=False, float_format=..., na_rep="")``, about 10x faster on the long
-    section tables: one %-format per row (numbers as ``float_format``, NaN as an empty cell)."""
-    import pandas as pd
-
-    cols = list(df.columns)
-    is_num = [pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c]) for c in cols]
-    for c, num in zip(cols, is_num):
-        if not num and df[c].astype(str).str.contains(r'[,"\n]').any():
-            with open(path, "w", newline="") as fh:  # text that needs quoting: pandas' writer
-                df.to_csv(fh, index=False, float_format=float_format, na_rep="")
-            return
-    fmt = ",".join(float_format if num else "%s" for num in is_num)
-    rows = df.to_numpy(dtype=object).tolist()
-    num_cols = [c for c, num in zip(cols, is_num) if num]
-    bad = df[num_cols].isna().any(axis=1).to_numpy() if num_cols else np.zeros(len(df), bool)
-    lines = []
-    for r, has_nan in zip(rows, bad):
-        if has_nan:
-            lines.append(",".join("" if (num and v != v) else ((float_format % v) if num else str(v))
-                                  for v, num in zip(r, is_num)))
-        else:
-            lines.append(fmt % tuple(r))
-    with open(path, "w", newline="") as fh:
-        fh.write(",".join(cols) + "\n")
-        if lines:
-            fh.write("\n".join(lines) + "\n")
 
 
 def _write_summary(summary, path: Path) -> Path:
@@ -823,16 +830,10 @@ def static_optimization(
             sections = _nan_frames(sections, ~ok)  # a frame without a solution has no section loads either
         written: tuple[Path, ...] = ()
         if run is not None:
-            out = Path(out)
-            out.mkdir(parents=True, exist_ok=True)
-            written = tuple(Path(f) for f in (res.write_sto(out, prefix) or ()))
-            if sections is not None:
-                written = written + tuple(write_section_tables(sections, out))
-                if summary is not None:
-                    written = written + (_write_summary(summary, out / "bone_summary.csv"),)
+            written = tuple(_write_so_files(out, res, prefix, sections, summary))
             run.set_frames(**_status_counts(res.status))
     return StaticOptimizationRun(result=res, problem=problem, bounds=fb, coordinates=problem.coordinate_names,
-                                 files=written, sections=sections, spec=spec, summary=summary)
+                                 files=written, sections=sections, spec=spec, summary=summary, name=prefix)
 
 
 def _with_range_notes(m: Model, mo, res):
@@ -1484,6 +1485,23 @@ class BoneLoadsReport:
     bones: tuple
     files: tuple[Path, ...] = ()
     sampling: object = None  # ForcesSampling: which frames had forces (exact, interpolated, missing)
+    units: str = "N"  # units of the tables and figures ("N", "BW", "BW.cm", "BW.mm")
+
+    def write(self, out: str | Path, *, figures: bool = True, units: str | None = None) -> list[Path]:
+        """Write what ``bonemech bones`` writes into the folder ``out``: ``<bone>.csv`` per bone,
+        with ``figures`` ``<bone>_profile.png`` and ``<bone>_time_course.png``, and
+        ``bone_summary.csv`` (when there is a summary). ``units`` (default: the report's) as in
+        :func:`bone_loads_report`. Returns the files."""
+        files = write_section_tables(self.sections, out, figures=figures, units=units or self.units)
+        if self.summary is not None:
+            files.append(_write_summary(self.summary, Path(out) / "bone_summary.csv"))
+        return files
+
+    def to_dataframe(self, *, units: str | None = None):
+        """The section loads, one row per time, bone and station
+        (:meth:`bonemech.bones.section_loads.SectionLoads.to_dataframe`, in ``units``, default
+        the report's); the summary is ``summary``."""
+        return self.sections.to_dataframe(units=units or self.units)
 
 
 def bone_loads_report(
@@ -1567,13 +1585,12 @@ def bone_loads_report(
             summ, _ = bone_summary(ctx, bone_defs, T0, mo.time, units=units if units != "N" else "BW.cm",
                                    missing=smp.missing, trial_span=span)
         files: list[Path] = []
+        report = BoneLoadsReport(sl, summ, tuple(bone_defs), sampling=smp, units=units)
         if run is not None:
-            files = write_section_tables(sl, out, figures=figures, units=units)
-            if summ is not None:
-                files.append(_write_summary(summ, Path(out) / "bone_summary.csv"))
+            files = report.write(out, figures=figures)
             run.set_frames(computed=int(ok.sum()), interpolated=int(smp.interpolated.sum()),
                            no_forces=smp.n_missing)
-    return BoneLoadsReport(sl, summ, tuple(bone_defs), tuple(files), sampling=smp)
+    return dataclasses.replace(report, files=tuple(files))
 
 
 def bone_loads_files(model, coordinates, forces, **kw):
@@ -1782,6 +1799,70 @@ def bone_loads_by_criterion(
     return CriteriaComparison(trial or m.name, pd.DataFrame(rows), summaries, hips, mo.time, seconds, forces)
 
 
+@dataclass(frozen=True)
+class JointReactions:
+    """Joint reaction loads of a trial, as OpenSim's JointReaction analysis reports them.
+
+    ``time`` (F,) s; ``reactions`` one :class:`~bonemech.mechanics.joint_reactions.JointReaction`
+    per joint (force (F, 3) N, moment (F, 3) N m, point (F, 3) m, NaN on the frames without
+    forces); ``missing`` (F,) bool, the frames without forces; ``sampling`` how the forces
+    file's rows met the frames (:class:`ForcesSampling`). Unpacks as ``time, reactions = ...``
+    (what :func:`joint_reaction_files` returned before).
+    """
+
+    time: np.ndarray
+    reactions: tuple
+    missing: np.ndarray
+    sampling: object = None
+
+    def __iter__(self):
+        return iter((self.time, list(self.reactions)))
+
+    def reaction(self, joint: str):
+        """The reaction of ``joint`` (DataError naming the joints there are)."""
+        for r in self.reactions:
+            if r.joint == joint:
+                return r
+        raise DataError(f"joint reactions: no joint {joint!r}; joints: {', '.join(r.joint for r in self.reactions)}")
+
+    @property
+    def labels(self) -> list[str]:
+        """OpenSim's column labels, ``<joint>_on_<body>_in_<frame>_fx`` ... ``_pz``, joint by joint."""
+        return [lab for r in self.reactions for lab in r.labels()]
+
+    def table(self) -> np.ndarray:
+        """(F, 9 x joints): each joint's force, moment and point, in :attr:`labels` order."""
+        if not self.reactions:
+            return np.zeros((self.time.size, 0))
+        return np.concatenate([r.table() for r in self.reactions], axis=1)
+
+    def write(self, out: str | Path) -> list[Path]:
+        """Write the .sto of ``bonemech jr``: into ``out`` itself when it names a file (a name
+        with a suffix, e.g. ``jr.sto``), else into the folder ``out`` (an existing folder or a
+        name without a suffix) as ``joint_reactions.sto``; the frames without forces are left
+        out and listed in the header. Returns ``[file]``."""
+        from bonemech.io.storage import write_storage
+        from bonemech.qp.results import omitted_frames_header
+
+        path = Path(out)
+        if not path.suffix or path.is_dir():
+            path = path / "joint_reactions.sto"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ok = ~np.asarray(self.missing, bool)
+        status = np.where(ok, "optimal", "infeasible")
+        return [Path(write_storage(path, self.time[ok], self.labels, self.table()[ok], name="Joint Reaction Loads",
+                                   comments=omitted_frames_header(self.time, status)))]
+
+    def to_dataframe(self):
+        """One row per frame: ``time`` (s), then OpenSim's columns (:attr:`labels`; N, N m, m),
+        NaN on the frames without forces."""
+        import pandas as pd
+
+        cols = {"time": self.time}
+        cols.update(zip(self.labels, self.table().T))
+        return pd.DataFrame(cols)
+
+
 def joint_reaction_files(
     model: str | Path | Model,
     coordinates,
@@ -1801,15 +1882,14 @@ def joint_reaction_files(
 ):
     """Joint reaction loads (OpenSim JointReaction's columns) from a trial and a forces file.
 
-    Returns ``(time, reactions)``. Frames without forces (see :func:`bone_loads_files`) have
-    NaN reactions and are left out of the written .sto (listed in its header).
+    Returns :class:`JointReactions` (which unpacks as ``time, reactions``). Frames without
+    forces (see :func:`bone_loads_files`) have NaN reactions and are left out of the written
+    .sto (listed in its header).
     """
     from bonemech.bones.section_loads import build_context
     from bonemech.io.outputs import run_outputs
-    from bonemech.io.storage import write_storage
     from bonemech.mechanics.body_wrenches import BodyWrenches, muscle_body_wrenches
     from bonemech.mechanics.joint_reactions import joint_reactions
-    from bonemech.qp.results import omitted_frames_header
 
     _early_out(out, "file")
     m, mo, el, aset, fst, _ = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass,
@@ -1839,12 +1919,9 @@ def joint_reaction_files(
             bad = smp.missing[:, None]
             jr = [dataclasses.replace(r, force=np.where(bad, np.nan, r.force), moment=np.where(bad, np.nan, r.moment),
                                       point=np.where(bad, np.nan, r.point)) for r in jr]
+        result = JointReactions(mo.time, tuple(jr), smp.missing.copy(), sampling=smp)
         if run is not None:
-            labels = [lab for r in jr for lab in r.labels()]
-            data = np.concatenate([r.table() for r in jr], axis=1)
-            status = np.where(ok, "optimal", "infeasible")
-            write_storage(out, mo.time[ok], labels, data[ok], name="Joint Reaction Loads",
-                          comments=omitted_frames_header(mo.time, status))
+            result.write(out)
             run.set_frames(computed=int(ok.sum()), interpolated=int(smp.interpolated.sum()),
                            no_forces=smp.n_missing)
-    return mo.time, jr
+    return result

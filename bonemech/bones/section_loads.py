@@ -458,6 +458,39 @@ class SectionLoads:
         df.attrs["region"] = self.region
         return df
 
+    def write(self, out, *, units: str = "N") -> list:
+        """Write ``<bone>.csv`` per bone into the folder ``out`` (the tables of ``bonemech bones``
+        and ``bonemech so --bones``): the rows of :meth:`to_dataframe`, the values of frames
+        without a solution empty. ``units`` "N" keeps the plain column names (N and N m); in
+        body weights ("BW", "BW.cm", "BW.mm") every load column names its unit, e.g.
+        ``axial [BW]``, ``bending_y [BW cm]``. Each file is written atomically
+        (:func:`bonemech.io.outputs.atomic_file`). The figures are drawn by the results that
+        hold these loads (:meth:`bonemech.workflows.BoneLoadsReport.write`).
+
+        Returns
+        -------
+        list of Path
+        """
+        from pathlib import Path
+
+        from bonemech.io.outputs import atomic_file, write_csv
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        df = self.to_dataframe(units=units)
+        u = df.attrs["units"]
+        if u["force"] != "N":
+            ren = {c: f"{c} [{u['force'] if c in FORCE_COMPONENTS or c == 'inconsistency_force' else u['moment']}]"
+                   for c in df.columns if c not in ("time", "bone", "station", "position", "edge_frame")}
+            df = df.rename(columns=ren)
+        files = []
+        for bone in self.bones:
+            f = out / f"{bone}.csv"
+            with atomic_file(f) as tmp:
+                write_csv(df[df["bone"] == bone], tmp)
+            files.append(f)
+        return files
+
 
 def section_loads_from_context(ctx: BoneContext, bones: Sequence[Bone], stations, tensions: np.ndarray, time,
                                *, region: str = "bone") -> SectionLoads:

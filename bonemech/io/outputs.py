@@ -48,7 +48,7 @@ from typing import Iterator, Mapping
 
 from bonemech.errors import DataError
 
-__all__ = ["atomic_file", "write_text", "write_table", "RunOutputs", "run_outputs", "sha256", "MANIFEST", "active_run", "check_target"]
+__all__ = ["atomic_file", "write_text", "write_table", "write_csv", "RunOutputs", "run_outputs", "sha256", "MANIFEST", "active_run", "check_target"]
 
 MANIFEST = "run.json"
 LOCK = ".bonemech.lock"
@@ -148,6 +148,36 @@ def write_table(path: str | Path, df, **to_csv) -> Path:
         with open(tmp, "w", newline="") as fh:
             df.to_csv(fh, **to_csv)
     return path
+
+
+def write_csv(df, path, float_format: str = "%.9g") -> None:
+    """``df.to_csv(path, index=False, float_format=..., na_rep="")``, about 10x faster on the long
+    section tables: one %-format per row (numbers as ``float_format``, NaN as an empty cell)."""
+    import numpy as np
+    import pandas as pd
+
+    cols = list(df.columns)
+    is_num = [pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c]) for c in cols]
+    for c, num in zip(cols, is_num):
+        if not num and df[c].astype(str).str.contains(r'[,"\n]').any():
+            with open(path, "w", newline="") as fh:  # text that needs quoting: pandas' writer
+                df.to_csv(fh, index=False, float_format=float_format, na_rep="")
+            return
+    fmt = ",".join(float_format if num else "%s" for num in is_num)
+    rows = df.to_numpy(dtype=object).tolist()
+    num_cols = [c for c, num in zip(cols, is_num) if num]
+    bad = df[num_cols].isna().any(axis=1).to_numpy() if num_cols else np.zeros(len(df), bool)
+    lines = []
+    for r, has_nan in zip(rows, bad):
+        if has_nan:
+            lines.append(",".join("" if (num and v != v) else ((float_format % v) if num else str(v))
+                                  for v, num in zip(r, is_num)))
+        else:
+            lines.append(fmt % tuple(r))
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(cols) + "\n")
+        if lines:
+            fh.write("\n".join(lines) + "\n")
 
 
 def active_run() -> "RunOutputs | None":

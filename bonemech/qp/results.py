@@ -199,3 +199,19 @@ class StaticOptimizationResult:
                                      "static optimization.",
                                      "Units are S.I. units (second, meters, Newtons, ...)", *comments, ""])
         return pa, pf
+
+    def write(self, out, name: str = "bonemech", *, on_infeasible: str = "omit") -> list[Path]:
+        """Write ``<name>_StaticOptimization_activation.sto`` and ``<name>_StaticOptimization_force.sto``
+        into the folder ``out`` (made if missing), as :meth:`write_sto` does (``bonemech so`` names
+        them after the model or the setup's tool name).
+
+        Returns
+        -------
+        list of Path
+            The activation and force files.
+        """
+        d = Path(out)
+        if d.exists() and not d.is_dir():
+            raise DataError(f"out {str(d)!r}: a file; give the folder to write the .sto files into")
+        d.mkdir(parents=True, exist_ok=True)
+        return [Path(f) for f in self.write_sto(d, name, on_infeasible=on_infeasible)]

@@ -744,6 +744,11 @@ class CriteriaResult:
                 run.note(n)
         return files
 
+    def to_dataframe(self):
+        """The main table (a copy of :attr:`table`): one row per model x scaling x criterion x
+        trial x EMG channel, with the agreement measures (``criteria_table.csv``)."""
+        return self.table.copy()
+
 
 def run_criteria_study(study: CriteriaStudy | str | Path, *, scheduler=None, workers: int | None = None,
                        timeout: float = 5.0, progress: bool = True) -> CriteriaResult:

@@ -98,6 +98,41 @@ class MonteCarloResult:
             return {"n_samples": self.n_samples, "interrupted": self.interrupted}
         return summary_dict(self, self.analysis)
 
+    def _record(self) -> dict:
+        """The ``study.json`` of the finished study (the same keys, in the same order, as the run's)."""
+        notes = self.notes
+        rec = {"study": self.spec.to_dict(), "notes": {k: v for k, v in notes.items() if k != "groups"},
+               "groups": notes["groups"], "columns": list(self.spec.space.columns)}
+        rec["state"] = "interrupted" if self.interrupted else ("converged" if self.converged else "max_samples")
+        rec["scheduler"] = self.scheduler
+        rec["n_samples"] = self.n_samples
+        rec["convergence_measure"] = None if self.convergence is None else self.convergence.measure
+        return rec
+
+    def write(self, out: str | Path, *, figures: bool = True) -> list[Path]:
+        """Write the study's results into the folder ``out`` as :func:`run_montecarlo` leaves them:
+        ``samples.csv`` (sample order), ``study.json`` and, with an analysis, its tables and
+        (with ``figures``) figures (:func:`bonemech.studies.montecarlo_report.write_report`).
+        The task files (``task/``) need the model and are written by the run only. An
+        interrupted study's ``samples.csv`` holds the samples of its contiguous finished
+        batches. Returns the files."""
+        columns = self.spec.space.columns
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        files = [out / "samples.csv", out / "study.json"]
+        _write_atomic(files[0], _header(columns) + _table_text(self.samples, columns))
+        _write_atomic(files[1], json.dumps(self._record(), indent=1, default=str))
+        if self.analysis is not None:
+            from bonemech.studies.montecarlo_report import write_report
+
+            files += write_report(out, self, self.analysis, figures=figures)
+        return files
+
+    def to_dataframe(self):
+        """The sample table (a copy of :attr:`samples`): one row per sample, in sample order, the
+        perturbation columns then :data:`SAMPLE_COLUMNS`."""
+        return self.samples.copy()
+
 
 # ------------------------------------------------------------------------------ preparation
 @dataclass(frozen=True)

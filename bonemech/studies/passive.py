@@ -114,6 +114,21 @@ class PassiveResult:
         }
         return pd.DataFrame(rows)
 
+    def write(self, out: str | Path, *, coordinates: Sequence[str] | None = None, top: int = 5) -> list[Path]:
+        """Write into the folder ``out`` the tables ``bonemech passive`` writes for one model:
+        ``passive_moments.csv`` (:meth:`to_dataframe`) and ``top_<model>_<coordinate>.csv``
+        (the ``top`` largest contributors, :meth:`top_contributors`) for each of
+        ``coordinates`` (default: every reported coordinate). Returns the files."""
+        from bonemech.io.outputs import write_table
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        files = [write_table(out / "passive_moments.csv", self.to_dataframe(), float_format="%.6g")]
+        for c in (self.coordinates if coordinates is None else coordinates):
+            files.append(write_table(out / f"top_{self.model}_{c}.csv", self.top_contributors(c, n=top),
+                                     float_format="%.6g"))
+        return files
+
 
 def _load(model) -> Model:
     if isinstance(model, Model):
@@ -238,6 +253,40 @@ class PassiveComparison:
         from bonemech.studies import plots as sp
 
         return sp.passive_moments(self, coordinates)
+
+    def default_coordinates(self, side: str = "r") -> list[str]:
+        """The hip, knee and ankle coordinates of ``side`` that the models report."""
+        first = next(iter(self.results.values()))
+        return [c for c in (f"hip_flexion_{side}", f"knee_angle_{side}", f"ankle_angle_{side}")
+                if c in first.coordinates]
+
+    def write(self, out: str | Path, *, coordinates: Sequence[str] | None = None, side: str = "r", top: int = 5,
+              percent_range: tuple[float, float] | None = None, figures: bool = True) -> list[Path]:
+        """Write what ``bonemech passive`` writes into the folder ``out``: ``passive_moments.csv``
+        (every model, :meth:`to_dataframe`), ``passive_peaks.csv`` (:meth:`peak` within
+        ``percent_range``), ``top_<model>_<coordinate>.csv`` (the ``top`` largest contributors),
+        with ``figures`` ``passive_moments.png``, and ``coactivation.csv`` when the comparison
+        has one. ``coordinates`` default to :meth:`default_coordinates` of ``side``. Returns
+        the files."""
+        from bonemech.io.outputs import write_table
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        coords = self.default_coordinates(side) if coordinates is None else list(coordinates)
+        files = [write_table(out / "passive_moments.csv", self.to_dataframe(), float_format="%.6g"),
+                 write_table(out / "passive_peaks.csv", self.peak(coords, percent_range=percent_range),
+                             float_format="%.6g")]
+        for c in coords:
+            for name, r in self.results.items():
+                files.append(write_table(out / f"top_{name}_{c}.csv", r.top_contributors(c, n=top),
+                                         float_format="%.6g"))
+        if figures:
+            from bonemech import plots
+
+            files.append(plots.save(self.figure(coords), out / "passive_moments.png"))
+        if self.coactivation is not None:
+            files.append(write_table(out / "coactivation.csv", self.coactivation, float_format="%.6g"))
+        return files
 
 
 def compare_passive(models, motion, *, coordinates: Sequence[str] | None = None, tendon: str = "rigid",
@@ -532,15 +581,11 @@ def synthetic_pedalling(model, *, saddle_height: float | None = None, crank_leng
 def _cmd_passive(args) -> int:
     from rich.console import Console
 
-    from bonemech import plots
-
     con = Console()
     models = {Path(p).stem: p for p in args.models}
     side = args.side
     if args.motion is None and not args.pedalling:
         raise DataError("passive: give --motion FILE or --pedalling (a synthetic pedalling motion)")
-    from bonemech.io.outputs import write_table
-
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     motion = args.motion
@@ -553,22 +598,15 @@ def _cmd_passive(args) -> int:
         con.print(f"[yellow]{SYNTHETIC_LABEL}[/yellow] pedalling motion from crank geometry -> {motion}")
     cmp = compare_passive(models, motion, tendon=args.tendon, lowpass=args.lowpass,
                           static_optimization=args.so, external_loads=args.external_loads, side=side)
-    coords = [c for c in (f"hip_flexion_{side}", f"knee_angle_{side}", f"ankle_angle_{side}")
-              if c in next(iter(cmp.results.values())).coordinates]
-    write_table(out / "passive_moments.csv", cmp.to_dataframe(), float_format="%.6g")
+    coords = cmp.default_coordinates(side)
+    cmp.write(out, coordinates=coords, top=args.top, percent_range=percent_range)
     pk = cmp.peak(coords, percent_range=percent_range)
-    write_table(out / "passive_peaks.csv", pk, float_format="%.6g")
-    for c in coords:
-        for name, r in cmp.results.items():
-            write_table(out / f"top_{name}_{c}.csv", r.top_contributors(c, n=args.top), float_format="%.6g")
-    plots.save(cmp.figure(coords), out / "passive_moments.png")
     label = f" [yellow]({SYNTHETIC_LABEL})[/yellow]" if cmp.synthetic else ""
     where = " in the upstroke (50-100 %)" if percent_range else ""
     for _, r in pk.iterrows():
         con.print(f"{r['model']}: peak net passive {r['coordinate']} moment{where} {r['peak_passive_moment']:+.1f} N m "
                   f"at {r['angle_deg']:.0f} deg{label}", highlight=False)
     if cmp.coactivation is not None:
-        write_table(out / "coactivation.csv", cmp.coactivation, float_format="%.6g")
         con.print("static optimization of the leg with the passive fibre forces in the equilibrium "
                   "(F = passive + a * capacity; OpenSim's StaticOptimization leaves them out)", highlight=False)
         for _, r in cmp.coactivation.iterrows():

@@ -165,6 +165,28 @@ class StandingResult:
 
     coordinates_all: tuple = ()
 
+    def write(self, out: str | Path) -> list[Path]:
+        """Write what ``bonemech standing --out`` writes into the folder ``out`` (see
+        :meth:`to_files`): ``standing_forces.sto``, ``standing_excitations.sto``,
+        ``standing_activations.sto``, ``standing_bending_<bone>.sto``,
+        ``standing_coordinates.sto`` and ``standing_summary.csv``. Returns the files."""
+        return self.to_files(out)
+
+    def to_dataframe(self):
+        """One row per frame: ``time`` (s), ``phase``, ``status``, then ``force/<muscle>``,
+        ``force_min/<muscle>``, ``force_max/<muscle>`` (N), ``activation/<muscle>``,
+        ``excitation/<muscle>`` and ``bending/<bone>/<station>`` (net sagittal bending, N m,
+        station as a fraction, 3 decimals as in the files)."""
+        import pandas as pd
+
+        cols = {"time": self.time, "phase": np.asarray(self.phase), "status": np.asarray(self.status)}
+        for prefix, arr in (("force", self.force), ("force_min", self.force_min), ("force_max", self.force_max),
+                            ("activation", self.activation), ("excitation", self.excitation)):
+            cols.update({f"{prefix}/{n}": arr[:, j] for j, n in enumerate(self.muscles)})
+        for i, b in enumerate(self.bones):
+            cols.update({f"bending/{b}/{u:.3f}": self.bending[:, i, k] for k, u in enumerate(self.stations)})
+        return pd.DataFrame(cols)
+
 
 def ground_reaction_loads(sm, rec, q):
     """An in-memory ExternalLoads: half the ground reaction on each foot, at the centre of pressure."""
@@ -319,7 +341,7 @@ def standing_analysis(
                                                    "model": model if isinstance(model, (str, Path)) else None},
                          options=dict(criterion=criterion, dt=dt, stations=stations, lowpass=lowpass, scale=scale,
                                       dynamics=dynamics, solver=solver)) as run:
-            result.to_files(out)
+            result.write(out)
             run.set_frames(**{s_: int((np.asarray(res.status) == s_).sum()) for s_ in set(np.asarray(res.status).tolist())})
     return result
 
