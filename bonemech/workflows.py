@@ -1266,6 +1266,42 @@ class MuscleReport:
     bounds: object  # ForceBounds
     diagnostics: object  # FiberDiagnostics
     files: tuple[Path, ...] = ()
+    moment_labels: tuple[str, ...] = ()  # passive_moments.sto's columns: <coordinate>_moment or _force
+
+    #: the per-muscle files: name -> (source, attribute)
+    _MUSCLE_FILES = (("active_capacity.sto", "bounds", "active_capacity"),
+                     ("passive_force.sto", "diagnostics", "passive_force"),
+                     ("normalized_fiber_length.sto", "diagnostics", "norm_fiber_length"),
+                     ("force_min.sto", "bounds", "force_min"),
+                     ("force_max.sto", "bounds", "force_max"))
+
+    def write(self, out: str | Path) -> list[Path]:
+        """Write what ``bonemech muscles`` writes into the folder ``out``: ``active_capacity.sto``
+        (force along the tendon at a = 1), ``passive_force.sto``, ``normalized_fiber_length.sto``,
+        ``force_min.sto``, ``force_max.sto`` (time, one column per muscle) and
+        ``passive_moments.sto`` (one column per coordinate). Returns the files."""
+        from bonemech.io.storage import write_storage
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        files = [Path(write_storage(out / fname, self.time, self.muscles, getattr(getattr(self, src), attr),
+                                    name=fname[:-4])) for fname, src, attr in self._MUSCLE_FILES]
+        labels = list(self.moment_labels) or [f"{c}_moment" for c in self.coordinates]
+        files.append(Path(write_storage(out / "passive_moments.sto", self.time, labels,
+                                        self.diagnostics.passive_moment, name="passive_moments")))
+        return files
+
+    def to_dataframe(self):
+        """Tidy table, one row per time and muscle: ``time``, ``muscle``, ``active_capacity``,
+        ``passive_force``, ``normalized_fiber_length``, ``force_min``, ``force_max`` (N, the length
+        dimensionless); the passive moments per coordinate are ``diagnostics.passive_moment``."""
+        import pandas as pd
+
+        F, M = self.bounds.force_max.shape
+        cols = {"time": np.repeat(self.time, M), "muscle": np.tile(np.array(self.muscles, dtype=object), F)}
+        for fname, src, attr in self._MUSCLE_FILES:
+            cols[fname[:-4]] = np.asarray(getattr(getattr(self, src), attr)).reshape(-1)
+        return pd.DataFrame(cols)
 
 
 def muscle_report(
@@ -1283,9 +1319,10 @@ def muscle_report(
     diagnostics over a trial; with ``out``, writes ``active_capacity.sto`` (force
     along the tendon at a = 1), ``passive_force.sto``, ``normalized_fiber_length.sto``,
     ``force_min.sto``, ``force_max.sto`` and ``passive_moments.sto`` (one run)."""
+    import dataclasses
+
     from bonemech.io.motion import read_motion
     from bonemech.io.outputs import run_outputs
-    from bonemech.io.storage import write_storage
     from bonemech.muscle.bounds import force_bounds
     from bonemech.muscle.diagnostics import fiber_diagnostics
 
@@ -1303,25 +1340,14 @@ def muscle_report(
         fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds, include_passive=include_passive)
         fl = fb.extras.get("fiber_length") if isinstance(fb.extras, dict) else None
         diag = fiber_diagnostics(m.muscle_parameters, geo.length, fiber_length=fl, R=geo.moment_arms)
+        labels = tuple(f"{c}_moment" if m.coordinates[k].is_rotational else f"{c}_force"
+                       for k, c in enumerate(m.coordinate_names))
+        report = MuscleReport(mo.time, m.muscle_names, m.coordinate_names, fb, diag, moment_labels=labels)
         files: list[Path] = []
         if run is not None:
-            out = Path(out)
-            out.mkdir(parents=True, exist_ok=True)
-            names = m.muscle_names
-            for fname, arr in (
-                ("active_capacity.sto", fb.active_capacity),
-                ("passive_force.sto", diag.passive_force),
-                ("normalized_fiber_length.sto", diag.norm_fiber_length),
-                ("force_min.sto", fb.force_min),
-                ("force_max.sto", fb.force_max),
-            ):
-                files.append(Path(write_storage(out / fname, mo.time, names, arr, name=fname[:-4])))
-            labels = [f"{c}_moment" if m.coordinates[k].is_rotational else f"{c}_force"
-                      for k, c in enumerate(m.coordinate_names)]
-            files.append(Path(write_storage(out / "passive_moments.sto", mo.time, labels, diag.passive_moment,
-                                            name="passive_moments")))
+            files = report.write(out)
             run.set_frames(computed=mo.time.size)
-    return MuscleReport(mo.time, m.muscle_names, m.coordinate_names, fb, diag, tuple(files))
+    return dataclasses.replace(report, files=tuple(files))
 
 
 @dataclass(frozen=True)

@@ -180,6 +180,19 @@ def test_muscle_analysis(tmp_path):
     np.testing.assert_array_equal(df["moment_arm/knee_angle_r"].to_numpy(), res.moment_arms[:, :, 1].reshape(-1))
 
 
+def test_muscle_report(tmp_path):
+    from bonemech.workflows import muscle_report
+
+    rep = muscle_report(MODEL, WALK, out=tmp_path / "muscles")
+    assert len(rep.files) == 6
+    check_write(rep, tmp_path / "again", list(rep.files))
+    df = rep.to_dataframe()
+    frame_of(df)
+    np.testing.assert_array_equal(df["force_max"].to_numpy(), rep.bounds.force_max.reshape(-1))
+    np.testing.assert_array_equal(df["active_capacity"].to_numpy(), rep.bounds.active_capacity.reshape(-1))
+    np.testing.assert_array_equal(df["passive_force"].to_numpy(), rep.diagnostics.passive_force.reshape(-1))
+
+
 # ------------------------------------------------------------------ studies
 def test_passive(tmp_path, capsys):
     from bonemech.cli import main
@@ -262,3 +275,14 @@ def test_batch(tmp_path):
     df = r.to_dataframe()
     assert list(df["trial"]) == ["w0"] and int(df["frames"].iloc[0]) == 5
     pd.testing.assert_frame_equal(df, r.summary)
+
+
+def test_criteria_result_table():
+    from bonemech.studies.criteria import CriteriaResult
+
+    table = pd.DataFrame({"model": ["a", "a"], "criterion": ["J2", "J10"], "on_off": [81.0, 77.5], "r": [0.7, 0.6]})
+    r = CriteriaResult(None, table, None, None, None, None, {}, {}, (), {})
+    df = r.to_dataframe()
+    pd.testing.assert_frame_equal(df, table)
+    df.loc[0, "r"] = 0.0  # a copy: the result's table stays as it is
+    assert r.table.loc[0, "r"] == 0.7
