@@ -2,8 +2,8 @@
 
 The public API is the few names in ``__all__``, used as ``import bonemech as bm``::
 
-    model = bm.read_model("model.osim")
-    run = bm.static_optimization(model, "walk.mot", external_loads="grf.xml", bones=["femur_r"])
+    trial = bm.Trial("model.osim", "walk.mot", external_loads="grf.xml")
+    run = bm.static_optimization(trial, bones=["femur_r"])
 
 Each entry point takes a path or the loaded object (see :mod:`bonemech.api`). The functions are
 imported on first use (module ``__getattr__``), so ``import bonemech`` loads neither numpy's
@@ -19,6 +19,7 @@ _API = (
     "read_model",
     "read_motion",
     "read_external_loads",
+    "Trial",
     "muscle_geometry",
     "inverse_dynamics",
     "force_bounds",

@@ -112,6 +112,14 @@ def read_external_loads(external_loads):
     return external_loads if isinstance(external_loads, ExternalLoads) else _read(external_loads)
 
 
+def __getattr__(name: str):
+    if name == "Trial":  # the class lives with the mechanics (bonemech.mechanics.trial)
+        from bonemech.mechanics.trial import Trial
+
+        return Trial
+    raise AttributeError(f"module 'bonemech.api' has no attribute {name!r}")
+
+
 def _model_and_motion(model, motion):
     m = read_model(model)
     return m, read_motion(m, motion)
@@ -188,14 +196,16 @@ def force_bounds(model, motion, mode: str = "rigid_flv", *, include_passive: boo
     return _bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, mode, include_passive=include_passive)
 
 
-def static_optimization(model, coordinates, **options):
+def static_optimization(model, coordinates=None, **options):
     """Static optimization of a trial as OpenSim's StaticOptimization poses it, optionally with
     section loads along bones (:func:`bonemech.workflows.static_optimization`; every option is
     that function's).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` brings its motion, external loads, time range
+        and filter (then ``coordinates`` and those options are not given).
     coordinates : str, Path or Storage
         The coordinates file; it is differentiated as OpenSim's AnalyzeTool does.
     **options
@@ -212,13 +222,14 @@ def static_optimization(model, coordinates, **options):
     return _so(model, coordinates, **options)
 
 
-def section_loads(model, coordinates, forces, **options):
+def section_loads(model, coordinates=None, forces=None, **options):
     """Section loads along bones from a trial and its muscle forces
     (:func:`bonemech.workflows.bone_loads_report`; every option is that function's).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        With a :class:`~bonemech.mechanics.trial.Trial`: ``section_loads(trial, forces, ...)``.
     coordinates : str, Path or Storage
     forces : str, Path or Storage
         Muscle (and actuator) forces, e.g. OpenSim's ``*_StaticOptimization_force.sto``.
@@ -234,13 +245,14 @@ def section_loads(model, coordinates, forces, **options):
     return bone_loads_report(model, coordinates, forces, **options)
 
 
-def joint_reactions(model, coordinates, forces, **options):
+def joint_reactions(model, coordinates=None, forces=None, **options):
     """Joint reaction loads as OpenSim's JointReaction reports them
     (:func:`bonemech.workflows.joint_reaction_files`; every option is that function's).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        With a :class:`~bonemech.mechanics.trial.Trial`: ``joint_reactions(trial, forces, ...)``.
     coordinates : str, Path or Storage
     forces : str, Path or Storage
     **options

@@ -15,6 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from bonemech.errors import BonemechWarning, DataError, ModelError, expect_type
+from bonemech.mechanics.trial import analyze_frames  # noqa: F401 (its home; importable from here as before)
 from bonemech.model.model import Model
 
 _MODEL_TYPES = "a path (str or pathlib.Path) of an .osim file, or a Model"
@@ -108,35 +109,11 @@ def _status_counts(status) -> dict:
 
 
 def _external_loads_for(model: Model, external_loads, time: np.ndarray | None = None):
-    """Read (if a path) and check external loads against the model and the motion's times,
-    before any computation: bodies exist, the data cover the frames."""
-    if external_loads is None:
-        return None
-    from bonemech.io.external_loads import ExternalLoads, read_external_loads
+    """Read (if a path) and check external loads against the model and the motion's times
+    (:func:`bonemech.mechanics.trial.check_external_loads`)."""
+    from bonemech.mechanics.trial import check_external_loads
 
-    expect_type("external_loads", external_loads, (str, Path, ExternalLoads),
-                "a path (str or Path) of an ExternalLoads .xml file, or ExternalLoads")
-    el = external_loads if isinstance(external_loads, ExternalLoads) else read_external_loads(external_loads)
-    src = el.path or "external loads"
-    bodies = set(model.body_names) | {"ground", ""}
-    for f in el.forces:
-        if not f.enabled:
-            continue
-        for what, b in (("applied_to_body", f.applied_to_body), ("force_expressed_in_body", f.force_expressed_in_body),
-                        ("point_expressed_in_body", f.point_expressed_in_body)):
-            if b not in bodies:
-                raise DataError(
-                    f"{src}, line {f.line}: ExternalForce {f.name!r} names {b!r} in <{what}>, which is not a body of "
-                    f"model {model.name!r}; bodies: {', '.join(model.body_names)}")
-    if time is not None and time.size and el.data.n_frames:
-        t0, t1 = el.time_range
-        tol = 1e-9 * max(1.0, abs(t0), abs(t1))
-        if time[0] < t0 - tol or time[-1] > t1 + tol:
-            raise DataError(
-                f"{src}: its data ({el.datafile or el.data.path}) cover {t0:.6g} to {t1:.6g} s, but the frames run "
-                f"from {time[0]:.6g} to {time[-1]:.6g} s; use loads that cover the motion, or a time range inside "
-                f"them")
-    return el
+    return check_external_loads(model, external_loads, time)
 
 
 def _actuators_for(model: Model, actuators):
@@ -503,8 +480,10 @@ class StaticOptimizationRun:
     coordinates: tuple[str, ...]
     files: tuple[Path, ...] = ()
     sections: object = None  # SectionLoads when bones were asked for
-    spec: str = ""
+    spec: str = ""  # the cost specification as given (or OpenSim's default)
     summary: object = None  # per-bone peaks at the diaphysis levels (bonemech.bones.summary), body weights
+    cost: object = None  # the Cost solved (bonemech.qp.costs), the specification's terms and their companions
+    trial: object = None  # the Trial (bonemech.mechanics.trial): motion, kinematics, geometry, dynamics
 
 
 def write_section_tables(sections, out: str | Path, *, figures: bool = True, units: str = "N") -> list[Path]:
@@ -597,8 +576,8 @@ def _nan_frames(sections, bad: np.ndarray):
 
 
 def static_optimization(
-    model: str | Path | Model,
-    coordinates,
+    model,
+    coordinates=None,
     *,
     external_loads: str | Path | None = None,
     actuators: str | Path | Sequence[str | Path] | None = None,
@@ -663,7 +642,7 @@ def static_optimization(
     ``bounds="reachable"`` solves the frames in sequence, each frame's range reachable by
     activation dynamics from the previous frame's solution (``reachable_tendon``: "rigid",
     rigid_flv plus activation dynamics, or "elastic", contraction dynamics; see
-    :func:`_reachable_pass`), with a progress bar when ``progress``.
+    :func:`bonemech.qp.reachable.reachable_static_optimization`), with a progress bar when ``progress``.
 
     Frames without a solution (infeasible, solver failure, non-finite data) have NaN
     activations, forces, cost and section loads, and are left out of the files (listed in
@@ -673,24 +652,35 @@ def static_optimization(
     (:mod:`bonemech.io.outputs`). Ctrl-C / SIGTERM during the solve keeps the frames solved so
     far (written with an ``INCOMPLETE`` header line, ``run.json`` status ``interrupted``) and
     re-raises :class:`~bonemech.errors.Interrupted` carrying the partial result.
+
+    ``model`` may be a :class:`~bonemech.mechanics.trial.Trial` (``static_optimization(trial,
+    bones=...)``): its frames, external loads, geometry and dynamics are used, computed once,
+    and ``coordinates``, ``external_loads``, ``lowpass``, ``time_range``, ``step_interval`` and
+    ``dedupe_time`` are not given. The run's ``trial`` is the Trial either way; its ``cost`` the
+    :class:`~bonemech.qp.costs.Cost` solved.
     """
     from bonemech.errors import Interrupted
-    from bonemech.io.actuators import ActuatorSet
-    from bonemech.io.motion import read_motion
+    from bonemech.io.actuators import ActuatorSet, CoordinateActuator, combine_actuator_sets, model_actuators
     from bonemech.io.outputs import run_outputs
-    from bonemech.mechanics.actuators import actuator_map, enabled_arrays
-    from bonemech.mechanics.inverse_dynamics import inverse_dynamics
+    from bonemech.mechanics.trial import Trial
     from bonemech.muscle.bounds import force_bounds
-    from bonemech.qp import StaticOptimizationProblem, solve_static_optimization
-    from bonemech.io.actuators import CoordinateActuator, combine_actuator_sets, model_actuators
+    from bonemech.qp import solve_static_optimization
+    from bonemech.qp.costs import ActivationCost, CompositeCost, ReserveCost, parse_cost
+    from bonemech.qp.problem import actuator_controls, static_optimization_problem
     from bonemech.qp.solvers import check_solver
 
     # --- arguments and inputs first: bad input costs no work
     _early_out(out)
-    m = load_model(model, lenient=lenient)
-    from bonemech.io.storage import Storage
+    trial = model if isinstance(model, Trial) else None
+    if trial is not None:
+        _trial_only(coordinates=coordinates, external_loads=external_loads, lowpass=lowpass, time_range=time_range,
+                    step_interval=step_interval if step_interval != 1 else None, dedupe_time=dedupe_time)
+        m = trial.model
+    else:
+        m = load_model(model, lenient=lenient)
+        from bonemech.io.storage import Storage
 
-    expect_type("coordinates", coordinates, (str, Path, Storage), _COORD_TYPES)
+        expect_type("coordinates", coordinates, (str, Path, Storage), _COORD_TYPES)
     _check_bounds_mode(bounds)
     _check_cost_syntax(cost)
     check_solver(solver)
@@ -699,20 +689,25 @@ def static_optimization(
     if isinstance(activation_exponent, bool) or not isinstance(activation_exponent, (int, float, np.number)):
         expect_type("activation_exponent", activation_exponent, float, "a number >= 1")
     bones = check_bones(m, bones)
-    inputs = _inputs(model=m, coordinates=coordinates, external_loads=external_loads, actuators=actuators)
+    if trial is not None:
+        inputs = _inputs(model=m, coordinates=trial.motion, external_loads=trial.external_loads, actuators=actuators)
+    else:
+        inputs = _inputs(model=m, coordinates=coordinates, external_loads=external_loads, actuators=actuators)
     options = dict(cost=cost, activation_exponent=activation_exponent, bounds=bounds, include_passive=include_passive,
-                   solver=solver, lowpass=lowpass, time_range=time_range, bones=bones, stations=stations,
+                   solver=solver, lowpass=lowpass if trial is None else trial.lowpass,
+                   time_range=time_range if trial is None else trial.time_range, bones=bones, stations=stations,
                    plane=plane, bone_stations=bone_stations, dedupe_time=dedupe_time,
                    use_model_force_set=use_model_force_set, replace_force_set=replace_force_set,
                    step_interval=step_interval,
                    reachable_tendon=reachable_tendon if bounds == "reachable" else None)
-    # the AnalyzeTool makes accelerations by splining the splined speeds again (the whole file),
-    # then hands the analysis the frames of its time range and step interval
-    mo = read_motion(m, coordinates, lowpass=lowpass, method="analyze", dedupe_time=dedupe_time)
-    span = (float(mo.time[0]), float(mo.time[-1]))  # the recording: its ends are the edge frames
-    pad = mo.n_frames // 2 if lowpass is not None and lowpass >= 0 else 0
-    mo = mo.select(analyze_frames(mo.time, time_range, step_interval, pad, mo.source))
-    el = _external_loads_for(m, external_loads, mo.time)
+    if trial is None:
+        # the AnalyzeTool makes accelerations by splining the splined speeds again (the whole file),
+        # then hands the analysis the frames of its time range and step interval
+        trial = Trial(m, coordinates, external_loads, time_range=time_range, lowpass=lowpass,
+                      step_interval=step_interval, dedupe_time=dedupe_time)
+    mo = trial.motion
+    span = trial.span  # the recording: its ends are the edge frames
+    el = trial.external_loads
     reachable = bounds == "reachable"
     cols = list(m.unlocked_coordinates)
     muscles = use_model_force_set and not replace_force_set
@@ -729,11 +724,11 @@ def static_optimization(
         _check_stations("stations", stations, mo.time.size, len(bones), m.n_muscles)
         _check_stations("bone_stations", bone_stations, mo.time.size, len(bones))
     p = float(activation_exponent)
-    names, fopt, cmin, cmax = enabled_arrays(aset)
-    spec = cost or (f"activation:p={p:g} reserves:p={p:g}" if names else f"activation:p={p:g}")
+    has_actuators = any(a.enabled for a in aset.actuators) if aset is not None else False
+    spec = cost or (f"activation:p={p:g} reserves:p={p:g}" if has_actuators else f"activation:p={p:g}")
     _check_cost_syntax(spec)
-    terms = spec.replace("+", " ").split()
-    if any(t.split(":")[0] == "bending" for t in terms) and not bones:
+    kinds = {t.split(":")[0] for t in spec.replace("+", " ").split()}
+    if "bending" in kinds and not bones:
         raise DataError("cost 'bending' needs the bones whose bending to minimise (bones=[...], CLI --bones)")
     bone_defs = None
     if bones:
@@ -742,9 +737,8 @@ def static_optimization(
         bone_defs = default_bones(m, list(bones))
 
     with run_outputs(out, "so", inputs=inputs, options=options) as run:
-        geo = _geometry(m, mo)
-        tau = inverse_dynamics(m, mo.q, mo.qdot, mo.qddot, time=mo.time, external_loads=el,
-                               kinematics=geo.kinematics)
+        geo = trial.geometry
+        tau = trial.inverse_dynamics
         if reachable:  # the bounds of frame k depend on the solution of frame k-1: filled in below
             F0 = np.zeros_like(geo.length)
             from bonemech.muscle.bounds import ForceBounds
@@ -753,47 +747,44 @@ def static_optimization(
         else:
             fb = force_bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, bounds,
                               include_passive=include_passive)
-        S = actuator_map(m, aset, geo.kinematics)[:, :, cols] if names else None
+        acts = actuator_controls(m, aset, trial.kinematics) if has_actuators else None
         mp = m.muscle_parameters
         keep = slice(None) if muscles else slice(0, 0)  # the muscles taking part
-        problem = StaticOptimizationProblem(
-            time=mo.time,
-            moment_arms=geo.moment_arms[:, keep][:, :, cols],
-            passive=fb.passive[:, keep],
-            capacity=fb.active_capacity[:, keep],
-            tau=tau[:, cols],
-            actuator_map=S,
-            optimal_force=fopt if names else None,
-            min_control=cmin if names else None,
-            max_control=cmax if names else None,
+        problem = static_optimization_problem(
+            mo.time, geo.moment_arms, tau, fb, muscles=keep, coordinates=cols, actuators=acts,
             min_activation=np.asarray(mp.minimum_activation, dtype=float)[keep],
             max_activation=np.ones(m.n_muscles)[keep],
             max_isometric_force=np.asarray(mp.max_isometric_force, dtype=float)[keep],
-            muscle_names=m.muscle_names[keep],
-            coordinate_names=tuple(m.coordinate_names[i] for i in cols),
-            actuator_names=names,
+            muscle_names=m.muscle_names[keep], coordinate_names=tuple(m.coordinate_names[i] for i in cols),
             invalid_frames="mark",  # a frame with non-finite data is reported, the others are solved
         )
         volume = (mp.max_isometric_force * mp.optimal_fiber_length)[keep]
         arrays = {"volume": volume}
-        if any(t.split(":")[0] == "bending" for t in terms):
+        if "bending" in kinds:
             from bonemech.bones.bending import bending_terms
 
-            bt = bending_terms(m, mo.q, mo.qdot, mo.qddot, mo.time, bone_defs, stations=stations, plane=plane,
-                               external_loads=el)
+            bt = bending_terms(trial, bone_defs, stations=stations, plane=plane)
             arrays["bending_A"], arrays["bending_b"] = bt.A, bt.b
-            kinds = {t.split(":")[0] for t in terms}
-            if "reserves" not in kinds and names:
-                spec += " reserves:p=2"
+        # the one parse of the specification; the bending criterion's companions are added as terms
+        objective = parse_cost(spec, arrays)
+        if "bending" in kinds:
+            extra = []
+            if "reserves" not in kinds and has_actuators:
+                extra.append(ReserveCost(p=2))  # reserves are not free
             if kinds == {"bending"}:
-                spec += " activation:p=2,weight=1e-6"
+                extra.append(ActivationCost(p=2, weight=1e-6))  # muscles loading no chosen bone are determined
+            if extra:
+                objective = CompositeCost([objective, *extra])
         prefix = name or m.name
         try:
             if reachable:
-                problem, fb, res = _reachable_pass(m, geo, mo, problem, spec, solver, arrays, progress,
-                                                   tendon=reachable_tendon, include_passive=include_passive)
+                from bonemech.qp.reachable import reachable_static_optimization
+
+                problem, fb, res = reachable_static_optimization(
+                    m.muscle_parameters, geo.length, geo.speed, mo.time, problem, objective, solver,
+                    progress=progress, tendon=reachable_tendon, include_passive=include_passive)
             else:
-                res = solve_static_optimization(problem, spec, solver, progress=progress, arrays=arrays)
+                res = solve_static_optimization(problem, objective, solver, progress=progress)
         except Interrupted as exc:
             # keep what is complete: the frames solved so far, in complete files
             if exc.partial is not None:
@@ -813,9 +804,8 @@ def static_optimization(
 
             ok = res.status == "optimal"
             T = np.where(ok[:, None], res.forces, 0.0) if muscles else np.zeros((res.n_frames, m.n_muscles))
-            AF = np.where(ok[:, None], res.reserve_forces, 0.0) if names else None
-            ctx = build_context(m, mo.q, mo.qdot, mo.qddot, mo.time, external_loads=el,
-                                actuators=aset if names else None, actuator_forces=AF)
+            AF = np.where(ok[:, None], res.reserve_forces, 0.0) if has_actuators else None
+            ctx = build_context(trial, actuators=aset if has_actuators else None, actuator_forces=AF)
             sections = dataclasses.replace(section_loads_from_context(ctx, bone_defs, bone_stations, T, mo.time),
                                            trial_span=span)
             if all("diaphysis" in b.spans for b in bone_defs):
@@ -832,7 +822,8 @@ def static_optimization(
                     written = written + (_write_summary(summary, out / "bone_summary.csv"),)
             run.set_frames(**_status_counts(res.status))
     return StaticOptimizationRun(result=res, problem=problem, bounds=fb, coordinates=problem.coordinate_names,
-                                 files=written, sections=sections, spec=spec, summary=summary)
+                                 files=written, sections=sections, spec=spec, summary=summary, cost=objective,
+                                 trial=trial)
 
 
 def _with_range_notes(m: Model, mo, res):
@@ -854,46 +845,6 @@ def _with_range_notes(m: Model, mo, res):
             reasons[k] = f"{reasons[k]}; coordinates outside their range: {', '.join(items)}" + (
                 " ..." if out.size > 6 else "")
     return dataclasses.replace(res, status_reason=reasons.astype(str))
-
-
-def analyze_frames(time: np.ndarray, time_range=None, step_interval: int = 1, padded: int = 0,
-                   source: str = "coordinates") -> np.ndarray:
-    """Indices of the frames OpenSim's AnalyzeTool hands to an analysis.
-
-    Parameters
-    ----------
-    time : ndarray (F,)
-        The file's time stamps, s.
-    time_range : (t0, t1) or None
-        None: every frame. Otherwise from the last frame at or before t0 to the last
-        at or before t1 (Storage::findIndex: exact comparison, the first frame if
-        none is).
-    step_interval : int
-        Between the first and the last frame (always kept: Analysis::begin/end),
-        only frames whose index in OpenSim's states storage is a multiple of it
-        (Analysis::proceed).
-    padded : int
-        Rows OpenSim put before the file's first row (``Storage::pad(n/2)`` when the
-        coordinates are low-passed): the storage index of file row i is i + padded.
-    """
-    time = np.asarray(time, dtype=float)
-    if int(step_interval) != step_interval or step_interval < 1:
-        raise DataError(f"step_interval: expected a positive integer, found {step_interval!r}")
-    if time_range is None:
-        i0, i1 = 0, time.size - 1
-    else:
-        t0, t1 = (float(v) for v in time_range)
-        if t1 < t0:
-            raise DataError(f"time range: final time {t1} is before initial time {t0}; swap them")
-        if t0 > time[-1] or t1 < time[0]:
-            raise DataError(f"{source}: no frame between {t0} and {t1} s (the file spans {time[0]} to {time[-1]} s)")
-        i0 = max(int(np.searchsorted(time, t0, side="right")) - 1, 0)
-        i1 = max(int(np.searchsorted(time, t1, side="right")) - 1, 0)
-    rows = np.arange(i0, i1 + 1)
-    keep = (rows == i0) | (rows == i1) | ((rows + int(padded)) % int(step_interval) == 0)
-    return rows[keep]
-
-
 
 
 def setup_arguments(setup: str | Path) -> dict:
@@ -981,278 +932,6 @@ def static_optimization_from_setup(setup: str | Path, *, out: str | Path | None 
         dedupe_time=dedupe_time,
         **kw,
     )
-
-
-def _reachable_pass(m, geo, mo, problem, spec, solver, arrays, progress, tendon="rigid", include_passive=False):
-    """Static optimization with ``reachable`` bounds, frame by frame.
-
-    ``tendon="rigid"`` (default): ``rigid_flv``'s capacity with the activation of each
-    muscle restricted to what activation dynamics reach in one step from the previous
-    frame's solved activation (:class:`~bonemech.muscle.bounds.RigidReachableBounds`); the
-    unknowns are the activations. Frame 0 has the static range [a_min, 1], so the muscles
-    start in equilibrium and able to produce the first frame's moments. The frames are first
-    solved all at once without the rate limit; a frame whose unrestricted solution lies inside
-    its reachable range is that solution (for a convex problem the optimum inside a smaller
-    feasible set is the unrestricted optimum when it belongs to the set), and only the other
-    frames are solved one by one.
-
-    ``tendon="elastic"``: the state is activation and fibre length, the range the one of
-    :class:`~bonemech.muscle.bounds.ReachableBounds` (contraction dynamics integrated with
-    u = 0 and u = 1 over the step); the unknown of each muscle is the fraction s of its
-    range; frame 0 has the static equilibrium range and the state after it the equilibrium
-    state carrying its solved forces.
-
-    A frame without a solution advances with the unknowns that come closest (the phase-one
-    solution: the least extra generalized force), so the next frames start from the state
-    nearest the motion. Returns ``(problem, bounds, result)``; Ctrl-C raises
-    :class:`~bonemech.errors.Interrupted` with the frames solved so far.
-    """
-    import dataclasses
-
-    from bonemech.errors import Interrupted
-    from bonemech.muscle.bounds import ForceBounds, ReachableBounds, RigidReachableBounds
-    from bonemech.qp import solve_static_optimization
-    from bonemech.qp.solve import _phase_one
-
-    if tendon not in ("rigid", "elastic"):
-        raise DataError(f"reachable tendon: expected 'rigid' or 'elastic', found {tendon!r}")
-    mp = m.muscle_parameters
-    F, M = geo.length.shape
-    out = np.full((4, F, M), np.nan)
-    act = np.full((F, M), np.nan)
-    sub_arrays = dict(arrays)
-    frames: list = []
-    bar = task = None
-    if progress and F > 1:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        bar = Progress(TextColumn(f"static optimization, reachable bounds ({tendon} tendon)"), BarColumn(),
-                       MofNCompleteColumn(), TimeRemainingColumn(), transient=True)
-        bar.start()
-        task = bar.add_task("frames", total=F)
-
-    def solve_one(one, k):
-        for key in ("bending_A", "bending_b"):
-            if key in arrays:
-                sub_arrays[key] = arrays[key][k: k + 1]
-        r = solve_static_optimization(one, spec, solver, progress=False, arrays=sub_arrays)
-        if r.status[0] == "optimal":
-            return r, r.activations[0], r.forces[0]
-        B, c = one.equality()
-        _, xs = _phase_one(B[0], c[0], one.lower, one.upper)  # the closest the muscles can come
-        if isinstance(xs, str):  # non-finite data or a failing LP: the least activation
-            return r, one.min_activation.copy(), one.passive[0] + one.min_activation * one.capacity[0]
-        x = np.clip(xs[:M], one.min_activation, one.max_activation)
-        return r, x, one.passive[0] + x * one.capacity[0]
-
-    try:
-        if tendon == "rigid":
-            return _reachable_rigid(m, geo, mo, problem, spec, solver, arrays, include_passive, bar, task)
-        else:
-            rb = ReachableBounds(mp, geo.length, geo.speed, mo.time)
-            zeros, ones = np.zeros(M), np.ones(M)
-            state = None
-            for k in range(F):
-                pas, cap, fmin, fmax = rb.first_frame_bounds() if k == 0 else rb.bounds_at(k, state)
-                out[:, k] = pas, cap, fmin, fmax
-                one = dataclasses.replace(problem.subset([k]), passive=pas[None], capacity=cap[None],
-                                          min_activation=zeros, max_activation=ones)
-                r, _, force = solve_one(one, k)
-                force = np.clip(force, fmin, fmax)
-                state = rb.state_from_force(0, force) if k == 0 else rb.advance(k, state, force)
-                act[k] = state.activation
-                frames.append(r)
-                if bar is not None:
-                    bar.advance(task)
-            fb = ForceBounds("reachable", out[0], out[1], out[2], out[3], {"activation": act, "tendon": "elastic"})
-            problem = dataclasses.replace(problem, passive=out[0], capacity=out[1], min_activation=zeros,
-                                          max_activation=ones)
-    except Interrupted:
-        raise  # already carries its partial result
-    except KeyboardInterrupt as exc:
-        partial = _stack_results(frames, problem, act, len(frames))
-        raise Interrupted(str(exc) or "interrupted", partial=partial,
-                          signal_name=getattr(exc, "signal_name", "SIGINT")) from None
-    finally:
-        if bar is not None:
-            bar.stop()
-    return problem, fb, _stack_results(frames, problem, act, F)
-
-
-def _reachable_rigid(m, geo, mo, problem, spec, solver, arrays, include_passive, bar, task):
-    """The ``tendon="rigid"`` branch of :func:`_reachable_pass` (see there)."""
-    import dataclasses
-
-    from bonemech.errors import Interrupted
-    from bonemech.muscle.bounds import ForceBounds, RigidReachableBounds
-    from bonemech.qp import solve_static_optimization
-    from bonemech.qp.costs import parse_cost
-    from bonemech.qp.solve import (_default_qp_solver, _describe_failure, _phase_one, describe_infeasible,
-                                   result_from_unknowns)
-    from bonemech.qp.solvers import (build_standard_qp, separable_form, solve_quadratic_frame, solve_standard_qp,
-                                     term_family)
-
-    mp = m.muscle_parameters
-    F, M = geo.length.shape
-    rr = RigidReachableBounds(mp, geo.length, geo.speed, mo.time, include_passive=include_passive)
-    base = dataclasses.replace(problem, passive=rr.passive, capacity=rr.capacity)
-    terms = parse_cost(spec, arrays).terms(base)
-    B, c = base.equality()
-    scale = np.maximum(1.0, np.abs(c).max(axis=1))
-    lo_all, hi_all = base.lower, base.upper
-    fam = term_family(terms)
-    quadratic = fam == "quadratic" or (fam == "separable_candidate" and all(t.p == 2 for t in terms))
-    # one frame at a time: a dense active-set QP (daqp) is the fastest exact method on a single frame
-    if solver == "auto":
-        qp_solver = _default_qp_solver() if quadratic else None
-    else:
-        qp_solver = solver if quadratic and solver not in ("newton", "cvxpy", "linprog") else None
-    # separable costs (OpenSim's sum a^p + sum e^p): the dual Newton method, warm-started from the
-    # previous frame's multipliers, takes 1-3 steps a frame
-    sep = separable_form(terms, F, base.n_unknowns) if solver in ("auto", "newton") and fam == "separable_candidate" \
-        else None
-    if sep is not None and not (sep[2] == 2).all():
-        sep = None  # p != 2: the general per-frame path
-    lam_prev = None
-    free = solve_static_optimization(base, spec, solver, progress=False, arrays=arrays)  # without the rate limit
-    Xfree = np.hstack([free.activations, free.reserve_controls])
-    N = base.n_unknowns
-    X = np.full((F, N), np.nan)
-    status = np.full(F, "interrupted", dtype=object)
-    reason = np.full(F, "the run was interrupted before this frame was solved", dtype=object)
-    p1 = np.full((F, base.n_coords), np.nan)
-    used = np.full(F, "", dtype=object)
-    out = np.full((4, F, M), np.nan)
-    lows = np.full((F, M), np.nan)
-    highs = np.full((F, M), np.nan)
-    a_prev = None
-    tol = 1e-9
-    sub_arrays = dict(arrays)
-    try:
-        for k in range(F):  # sequential by nature: each frame starts from the last one's activation
-            lo_a, hi_a = rr.activation_range(k, a_prev)
-            lows[k], highs[k] = lo_a, hi_a
-            out[:, k] = (rr.passive[k], rr.capacity[k], rr.passive[k] + lo_a * rr.capacity[k],
-                         rr.passive[k] + hi_a * rr.capacity[k])
-            lo, hi = lo_all.copy(), hi_all.copy()
-            lo[:M], hi[:M] = lo_a, hi_a
-            if base.frame_errors[k]:  # non-finite data: reported, and the next frame starts afresh
-                status[k], reason[k], used[k] = "infeasible", base.frame_errors[k], "none"
-                a_prev = None
-                if bar is not None:
-                    bar.advance(task)
-                continue
-            xk = Xfree[k]
-            x, why, who = None, "", ""
-            if free.status[k] == "optimal" and np.all(xk >= lo - tol) and np.all(xk <= hi + tol):
-                x, who = np.clip(xk, lo, hi), str(free.solver[k])  # the unrestricted optimum is reachable
-            if x is None and sep is not None:
-                coef, shift, pw = sep
-                xs_, lam_, conv_ = solve_quadratic_frame(B[k], c[k], coef[k], shift[k], lo, hi, lam0=lam_prev)
-                if conv_:
-                    x, who, lam_prev = xs_, "newton", lam_
-                else:
-                    lam_prev = None
-            if x is not None:
-                pass
-            elif qp_solver is not None:
-                x, why = solve_standard_qp(build_standard_qp(terms, k, B[k], c[k], lo, hi), qp_solver)
-                who = qp_solver
-                if x is not None:
-                    x = np.clip(x, lo, hi)
-                    if np.abs(B[k] @ x - c[k]).max() > 1e-6 * scale[k]:
-                        x, why = None, f"{qp_solver}: solution violates equilibrium"
-                if x is None and qp_solver != "clarabel":
-                    x2, why2 = solve_standard_qp(build_standard_qp(terms, k, B[k], c[k], lo, hi), "clarabel")
-                    if x2 is not None and np.abs(B[k] @ np.clip(x2, lo, hi) - c[k]).max() <= 1e-6 * scale[k]:
-                        x, who = np.clip(x2, lo, hi), "clarabel"
-                    elif why2:
-                        why = f"{why}; {why2}"
-            else:
-                one = dataclasses.replace(base.subset([k]), min_activation=lo_a, max_activation=hi_a)
-                for key in ("bending_A", "bending_b"):
-                    if key in arrays:
-                        sub_arrays[key] = arrays[key][k: k + 1]
-                r = solve_static_optimization(one, spec, solver, progress=False, arrays=sub_arrays)
-                who = str(r.solver[0])
-                if r.status[0] == "optimal":
-                    x = np.concatenate([r.activations[0], r.reserve_controls[0]])
-                else:
-                    why = str(r.status_reason[0])
-            used[k] = who
-            if x is not None:
-                X[k], status[k], reason[k] = x, "optimal", ""
-                a_k = x[:M]
-            else:
-                sk, xs = _phase_one(B[k], c[k], lo, hi)
-                if sk is None:  # the phase-one LP failed too
-                    status[k], reason[k], used[k] = "infeasible", _describe_failure(base, k, f"{why}; {xs}"), \
-                        "phase_one"
-                    a_prev = None
-                    if bar is not None:
-                        bar.advance(task)
-                    continue
-                p1[k] = sk
-                if np.abs(sk).sum() > 1e-7 * scale[k]:
-                    one = dataclasses.replace(base.subset([k]), min_activation=lo_a, max_activation=hi_a)
-                    status[k] = "infeasible"
-                    reason[k] = describe_infeasible(sk, xs, one, scale[k], 0) + (
-                        " (within the activations reachable from the previous frame)" if k else "")
-                else:
-                    status[k], reason[k] = "solver_failed", why
-                used[k] = "phase_one"
-                a_k = np.clip(xs[:M], lo_a, hi_a)  # the closest the muscles can come: next frame starts there
-            a_prev = a_k
-            if bar is not None:
-                bar.advance(task)
-    except KeyboardInterrupt as exc:
-        partial = result_from_unknowns(base, terms, X, status, reason, p1, used, B, c)
-        raise Interrupted(str(exc) or "interrupted", partial=partial,
-                          signal_name=getattr(exc, "signal_name", "SIGINT")) from None
-    res = result_from_unknowns(base, terms, X, status, reason, p1, used, B, c)
-    fb = ForceBounds("reachable", out[0], out[1], out[2], out[3],
-                     {"activation": res.activations, "activation_min": lows, "activation_max": highs,
-                      "tendon": "rigid"})
-    return base, fb, res
-
-
-def _one_frame(res, k):
-    """Frame k of a result as a one-frame result."""
-    from bonemech.qp.results import StaticOptimizationResult
-
-    sl = slice(k, k + 1)
-    return StaticOptimizationResult(
-        time=res.time[sl], activations=res.activations[sl], forces=res.forces[sl],
-        reserve_controls=res.reserve_controls[sl], reserve_forces=res.reserve_forces[sl], status=res.status[sl],
-        status_reason=res.status_reason[sl], residual=res.residual[sl], cost=res.cost[sl],
-        phase_one=res.phase_one[sl], solver=res.solver[sl], muscle_names=res.muscle_names,
-        actuator_names=res.actuator_names, coordinate_names=res.coordinate_names)
-
-
-def _stack_results(frames, problem, act, done):
-    """One result from per-frame results (frames beyond ``done`` not reached: interrupted)."""
-    from bonemech.qp.results import StaticOptimizationResult
-
-    F = problem.n_frames
-    M, A, C = problem.n_muscles, problem.n_actuators, problem.n_coords
-
-    def col(attr, shape, fill=np.nan, dtype=float):
-        a = np.full((F,) + shape, fill, dtype=dtype)
-        for k, r in enumerate(frames[:done]):
-            a[k] = getattr(r, attr)[0]
-        return a
-
-    status = col("status", (), "interrupted", object)
-    reason = col("status_reason", (), "the run was interrupted before this frame was solved", object)
-    ok = status == "optimal"
-    activations = np.where(ok[:, None], act, np.nan)  # the activations the dynamics reach
-    return StaticOptimizationResult(
-        time=problem.time.copy(), activations=activations, forces=col("forces", (M,)),
-        reserve_controls=col("reserve_controls", (A,)), reserve_forces=col("reserve_forces", (A,)),
-        status=status.astype(str), status_reason=reason.astype(str), residual=col("residual", (C,)),
-        cost=col("cost", ()), phase_one=col("phase_one", (C,)), solver=col("solver", (), "", object).astype(str),
-        muscle_names=problem.muscle_names, actuator_names=problem.actuator_names,
-        coordinate_names=problem.coordinate_names)
 
 
 @dataclass(frozen=True)
@@ -1429,17 +1108,27 @@ def _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass
     of the whole recording)``."""
     from bonemech.io.motion import read_motion
     from bonemech.io.storage import Storage, read_storage
+    from bonemech.mechanics.trial import Trial
     from bonemech.qp.results import omitted_times
 
-    m = load_model(model, lenient=lenient)
-    expect_type("coordinates", coordinates, (str, Path, Storage), _COORD_TYPES)
+    trial = model if isinstance(model, Trial) else None
+    if trial is not None:
+        _trial_only(coordinates=coordinates, external_loads=external_loads, lowpass=lowpass, time_range=time_range,
+                    dedupe_time=dedupe_time)
+        m = trial.model
+    else:
+        m = load_model(model, lenient=lenient)
+        expect_type("coordinates", coordinates, (str, Path, Storage), _COORD_TYPES)
     expect_type("forces", forces, (str, Path, Storage), "a path (str or Path) of a forces .sto file, or a Storage")
     fst = forces if isinstance(forces, Storage) else read_storage(forces)
-    if time_range is not None:
-        time_range = _time_range_arg(time_range)
-    st = coordinates if isinstance(coordinates, Storage) else read_storage(coordinates, dedupe_time=dedupe_time)
-    span = (float(st.time[0]), float(st.time[-1])) if st.time.size else (np.nan, np.nan)  # the recording
-    mo = read_motion(m, st, lowpass=lowpass, time_range=time_range, method="analyze", dedupe_time=dedupe_time)
+    if trial is not None:
+        mo, span = trial.motion, trial.span
+    else:
+        if time_range is not None:
+            time_range = _time_range_arg(time_range)
+        st = coordinates if isinstance(coordinates, Storage) else read_storage(coordinates, dedupe_time=dedupe_time)
+        span = (float(st.time[0]), float(st.time[-1])) if st.time.size else (np.nan, np.nan)  # the recording
+        mo = read_motion(m, st, lowpass=lowpass, time_range=time_range, method="analyze", dedupe_time=dedupe_time)
     # what the forces file covers: its rows and the frames it lists as omitted
     cover = np.union1d(fst.time, omitted_times(fst.header))
     if cover.size == 0:
@@ -1453,13 +1142,30 @@ def _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass
             f"{src}: the forces cover {cover[0]:.6g} to {cover[-1]:.6g} s, but {what} run from {mo.time[0]:.6g} to "
             f"{mo.time[-1]:.6g} s; give --time-range {cover[0]:.6g} {cover[-1]:.6g} (time_range=...) to analyse the "
             f"part the forces cover, or use forces for the whole motion")
-    el = _external_loads_for(m, external_loads, mo.time)
+    el = trial.external_loads if trial is not None else _external_loads_for(m, external_loads, mo.time)
     from bonemech.io.actuators import combine_actuator_sets, model_actuators
 
     # the model's own actuators act too (OpenSim applies every force of the model's ForceSet)
     aset = combine_actuator_sets(model_actuators(m), _actuators_for(m, actuators))
     aset = aset if len(aset) else None
-    return m, mo, el, aset, fst, span
+    return m, mo, el, aset, fst, span, trial
+
+
+def _trial_only(**given) -> None:
+    """Refuse the inputs a Trial carries when they are given beside it."""
+    bad = [k for k, v in given.items() if v is not None and v is not False]
+    if bad:
+        raise DataError(f"{', '.join(bad)}: a Trial carries its motion, external loads, time range and filter; "
+                        f"give them to bonemech.Trial(...), not beside the Trial")
+
+
+def _forces_after_trial(model, coordinates, forces):
+    """``(coordinates, forces)``: with a Trial the second positional argument is the forces."""
+    from bonemech.mechanics.trial import Trial
+
+    if isinstance(model, Trial) and forces is None:
+        return None, coordinates
+    return coordinates, forces
 
 
 def _time_range_arg(time_range):
@@ -1487,9 +1193,9 @@ class BoneLoadsReport:
 
 
 def bone_loads_report(
-    model: str | Path | Model,
-    coordinates,
-    forces,
+    model,
+    coordinates=None,
+    forces=None,
     *,
     actuators=None,
     external_loads=None,
@@ -1526,6 +1232,10 @@ def bone_loads_report(
     hold (e.g. infeasible frames it leaves out) have NaN section loads (empty cells in the
     tables) and count as missing in the summary; see :func:`_forces_from_file` for
     ``max_gap``. Every input is checked before any kinematics is computed.
+
+    ``model`` may be a :class:`~bonemech.mechanics.trial.Trial`: ``bone_loads_report(trial,
+    forces, ...)`` takes its frames, external loads and kinematics (``coordinates``,
+    ``external_loads``, ``lowpass``, ``time_range`` are then not given).
     """
     import dataclasses
 
@@ -1539,8 +1249,9 @@ def bone_loads_report(
     expect_type("region", region, str, "a region name (bone, attachments, diaphysis or a named region)")
     stations_array(stations, region)  # refuse bad stations before the (slower) kinematics
     units = canonical_units(units)
-    m, mo, el, aset, fst, span = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass,
-                                               time_range, max_gap, dedupe_time, lenient)
+    coordinates, forces = _forces_after_trial(model, coordinates, forces)
+    m, mo, el, aset, fst, span, trial = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass,
+                                                      time_range, max_gap, dedupe_time, lenient)
     names = check_bones(m, bones)
     bone_defs = default_bones(m, names, axes=axes, spans=spans)
     if region not in ("bone", "attachments"):
@@ -1551,12 +1262,12 @@ def bone_loads_report(
     options = dict(bones=[b.name for b in bone_defs], stations=stations, region=region, axes=axes, spans=spans,
                    units=units, summary=summary, lowpass=lowpass, time_range=time_range, max_gap=max_gap,
                    dedupe_time=dedupe_time)
-    with run_outputs(out, "bones", inputs=_inputs(model=m, coordinates=coordinates, forces=forces,
+    with run_outputs(out, "bones", inputs=_inputs(model=m, coordinates=coordinates if trial is None else trial.motion, forces=forces,
                                                     external_loads=external_loads, actuators=actuators),
                      options=options) as run:
         ok = ~smp.missing
         T0 = np.where(ok[:, None], T, 0.0)
-        ctx = build_context(m, mo.q, mo.qdot, mo.qddot, mo.time, external_loads=el, actuators=aset,
+        ctx = build_context(trial or m, mo.q, mo.qdot, mo.qddot, mo.time, external_loads=el, actuators=aset,
                             actuator_forces=None if AF is None else np.where(ok[:, None], AF, 0.0))
         # edge frames: the ends of the recording, not of the forces' time range
         sl = dataclasses.replace(section_loads_from_context(ctx, bone_defs, stations, T0, mo.time, region=region),
@@ -1783,9 +1494,9 @@ def bone_loads_by_criterion(
 
 
 def joint_reaction_files(
-    model: str | Path | Model,
-    coordinates,
-    forces,
+    model,
+    coordinates=None,
+    forces=None,
     *,
     actuators=None,
     external_loads=None,
@@ -1803,6 +1514,9 @@ def joint_reaction_files(
 
     Returns ``(time, reactions)``. Frames without forces (see :func:`bone_loads_files`) have
     NaN reactions and are left out of the written .sto (listed in its header).
+
+    ``model`` may be a :class:`~bonemech.mechanics.trial.Trial`: ``joint_reaction_files(trial,
+    forces, ...)`` takes its frames, external loads and kinematics.
     """
     from bonemech.bones.section_loads import build_context
     from bonemech.io.outputs import run_outputs
@@ -1812,8 +1526,9 @@ def joint_reaction_files(
     from bonemech.qp.results import omitted_frames_header
 
     _early_out(out, "file")
-    m, mo, el, aset, fst, _ = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass,
-                                            time_range, max_gap, dedupe_time, lenient)
+    coordinates, forces = _forces_after_trial(model, coordinates, forces)
+    m, mo, el, aset, fst, _, trial = _trial_inputs(model, coordinates, forces, actuators, external_loads, lowpass,
+                                                   time_range, max_gap, dedupe_time, lenient)
     joints = unique_names("joints", joints, "joint")
     if joints:
         bad = [j for j in joints if j not in m.joint_names]
@@ -1821,12 +1536,12 @@ def joint_reaction_files(
             raise ModelError(f"joints: {', '.join(map(repr, bad))} not a joint of model {m.name!r}; joints: "
                              f"{', '.join(m.joint_names)}")
     T, AF, smp = _forces_from_file(m, fst, aset, mo.time, max_gap=max_gap)
-    with run_outputs(out, "jr", kind="file", inputs=_inputs(model=m, coordinates=coordinates, forces=forces,
+    with run_outputs(out, "jr", kind="file", inputs=_inputs(model=m, coordinates=coordinates if trial is None else trial.motion, forces=forces,
                                                               external_loads=external_loads, actuators=actuators),
                      options=dict(joints=joints, on=on, frame=frame, lowpass=lowpass, time_range=time_range,
                                   max_gap=max_gap, dedupe_time=dedupe_time)) as run:
         ok = ~smp.missing
-        ctx = build_context(m, mo.q, mo.qdot, mo.qddot, mo.time, external_loads=el, actuators=aset,
+        ctx = build_context(trial or m, mo.q, mo.qdot, mo.qddot, mo.time, external_loads=el, actuators=aset,
                             actuator_forces=None if AF is None else np.where(ok[:, None], AF, 0.0))
         w = ctx.wrenches
         W = BodyWrenches(w.inertial, w.gravity, w.external,

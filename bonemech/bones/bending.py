@@ -17,7 +17,8 @@ from typing import Sequence
 import numpy as np
 
 from bonemech.bones.definition import Bone
-from bonemech.bones.section_loads import COMPONENTS, build_context, section_load_matrix, stations_array
+from bonemech.bones.section_loads import (COMPONENTS, build_context, frame_rows, section_load_matrix, stations_array,
+                                          trial_frames)
 from bonemech.errors import DataError
 from bonemech.model.model import Model
 
@@ -37,18 +38,33 @@ class BendingTerms:
 
 def bending_terms(
     model: Model,
-    q: np.ndarray,
-    qdot: np.ndarray,
-    qddot: np.ndarray,
-    time: np.ndarray,
-    bones: Sequence[Bone],
+    q: np.ndarray | None = None,
+    qdot: np.ndarray | None = None,
+    qddot: np.ndarray | None = None,
+    time: np.ndarray | None = None,
+    bones: Sequence[Bone] | None = None,
     *,
     stations: int | Sequence[float] = 21,
     plane: str = "3d",
     external_loads=None,
     chunk: int = 200,
 ) -> BendingTerms:
-    """Bending-moment terms of ``bones`` in their linear form, frames in chunks (memory)."""
+    """Bending-moment terms of ``bones`` in their linear form, frames in chunks (memory).
+
+    Called as ``bending_terms(model, q, qdot, qddot, time, bones, ...)`` or
+    ``bending_terms(trial, bones, ...)`` with a :class:`~bonemech.mechanics.trial.Trial`, whose
+    frames, external loads (unless ``external_loads`` is given) and kinematics are used.
+    """
+    from bonemech.mechanics.trial import Trial
+
+    if isinstance(model, Trial):
+        if qdot is not None or qddot is not None or time is not None:
+            raise DataError("bending_terms(trial, bones): a Trial carries its frames; give only the bones")
+        bones = q if bones is None else bones
+        q = None
+    model, q, qdot, qddot, time, external_loads, kin, bm = trial_frames(model, q, qdot, qddot, time, external_loads)
+    if bones is None:
+        raise DataError("bending_terms: expected the bones (Bone definitions, bonemech.bones.definition)")
     if plane not in BENDING_COMPONENTS:
         raise DataError(f"bending plane must be one of {', '.join(BENDING_COMPONENTS)}, found {plane!r}")
     comps = BENDING_COMPONENTS[plane]
@@ -60,7 +76,9 @@ def bending_terms(
     b = np.empty((F, nT))
     for lo in range(0, F, chunk):
         hi = min(F, lo + chunk)
-        ctx = build_context(model, q[lo:hi], qdot[lo:hi], qddot[lo:hi], np.asarray(time)[lo:hi], external_loads=external_loads)
+        reuse = {} if kin is None else {"kinematics": frame_rows(kin, lo, hi), "body_motion": frame_rows(bm, lo, hi)}
+        ctx = build_context(model, q[lo:hi], qdot[lo:hi], qddot[lo:hi], np.asarray(time)[lo:hi],
+                            external_loads=external_loads, **reuse)
         parts_A, parts_b = [], []
         for bone in bones:
             Ab, bb = section_load_matrix(ctx, bone, s)  # (f, S, 6, M), (f, S, 6)

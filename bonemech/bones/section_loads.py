@@ -502,29 +502,65 @@ def section_loads_from_context(ctx: BoneContext, bones: Sequence[Bone], stations
                         position=position, region=region)
 
 
+def frame_rows(value, lo: int, hi: int):
+    """Frames ``lo:hi`` of a frame-first dataclass (Kinematics, BodyMotion): every array field
+    sliced on its first axis, other fields (None) as they are."""
+    import dataclasses
+
+    return dataclasses.replace(value, **{f.name: getattr(value, f.name)[lo:hi] for f in dataclasses.fields(value)
+                                         if isinstance(getattr(value, f.name), np.ndarray)})
+
+
+def trial_frames(model, q, qdot, qddot, time, external_loads):
+    """``(model, q, qdot, qddot, time, external_loads, kinematics, body_motion)`` of the
+    arguments of a function that takes either (model, q, qdot, qddot, time) or a
+    :class:`~bonemech.mechanics.trial.Trial` (whose kinematics are then reused; ``external_loads``
+    None takes the trial's)."""
+    from bonemech.mechanics.trial import Trial
+
+    if not isinstance(model, Trial):
+        return model, q, qdot, qddot, time, external_loads, None, None
+    t = model
+    mo = t.motion
+    el = t.external_loads if external_loads is None else external_loads
+    return t.model, mo.q, mo.qdot, mo.qddot, mo.time, el, t.kinematics, t.body_motion
+
+
 def build_context(
     model: Model,
-    q: np.ndarray,
-    qdot: np.ndarray,
-    qddot: np.ndarray,
-    time: np.ndarray,
+    q: np.ndarray | None = None,
+    qdot: np.ndarray | None = None,
+    qddot: np.ndarray | None = None,
+    time: np.ndarray | None = None,
     *,
     external_loads=None,
     actuators=None,
     actuator_forces: np.ndarray | None = None,
     gravity: np.ndarray | None = None,
+    kinematics=None,
+    body_motion=None,
 ) -> BoneContext:
     """Kinematics, body motion, force lines and non-muscle body wrenches of a set of frames.
 
+    ``model`` is a Model (with ``q``, ``qdot``, ``qddot`` (F, C) and ``time`` (F,)) or a
+    :class:`~bonemech.mechanics.trial.Trial` (its frames, external loads and kinematics).
     ``actuators`` (an ActuatorSet) with ``actuator_forces`` (F, A) N or N m adds
     Point/Torque actuator loads (residuals); external loads come from an
-    :class:`~bonemech.io.external_loads.ExternalLoads`.
+    :class:`~bonemech.io.external_loads.ExternalLoads`. ``kinematics`` and ``body_motion``
+    (both, of these frames) are used instead of computing them.
     """
     from bonemech.geometry.paths import muscle_force_lines
     from bonemech.mechanics.body_wrenches import inertial_wrenches
-    from bonemech.mechanics.inverse_dynamics import body_motion, external_body_loads
+    from bonemech.mechanics.inverse_dynamics import external_body_loads
+    from bonemech.mechanics.inverse_dynamics import body_motion as _body_motion
 
-    bm, kin = body_motion(model, q, qdot, qddot)
+    model, q, qdot, qddot, time, external_loads, tk, tb = trial_frames(model, q, qdot, qddot, time, external_loads)
+    kinematics = tk if kinematics is None else kinematics
+    body_motion = tb if body_motion is None else body_motion
+    if kinematics is not None and body_motion is not None:
+        bm, kin = body_motion, kinematics
+    else:
+        bm, kin = _body_motion(model, q, qdot, qddot)
     F = kin.q.shape[0]
     time = np.asarray(time, dtype=float)
     inertial, grav = inertial_wrenches(model, bm, gravity)
@@ -548,11 +584,11 @@ def build_context(
 def section_loads(
     model: Model,
     q: np.ndarray,
-    qdot: np.ndarray,
-    qddot: np.ndarray,
-    time: np.ndarray,
-    muscle_forces: np.ndarray,
-    bones: Sequence[Bone],
+    qdot: np.ndarray | None = None,
+    qddot: np.ndarray | None = None,
+    time: np.ndarray | None = None,
+    muscle_forces: np.ndarray | None = None,
+    bones: Sequence[Bone] | None = None,
     *,
     stations: int | Sequence[float] = 51,
     region: str = "bone",
@@ -562,11 +598,22 @@ def section_loads(
 ) -> SectionLoads:
     """Section loads of ``bones`` for muscle tensions ``muscle_forces`` (F, M) N.
 
-    See the module docstring for conventions; ``stations`` is a count (evenly
+    Called as ``section_loads(model, q, qdot, qddot, time, muscle_forces, bones, ...)`` or
+    ``section_loads(trial, muscle_forces, bones, ...)`` with a
+    :class:`~bonemech.mechanics.trial.Trial` (whose frames, external loads and kinematics are
+    used). See the module docstring for conventions; ``stations`` is a count (evenly
     spaced from 0 to 1) or the fractions themselves, of ``region``: "bone" (joint
     centre to joint centre), "attachments" or a named region of the bones
     ("diaphysis", ...).
     """
+    from bonemech.mechanics.trial import Trial
+
+    if isinstance(model, Trial):
+        if muscle_forces is not None or time is not None or qddot is not None:
+            raise DataError("section_loads(trial, muscle_forces, bones): a Trial carries its frames; give only the "
+                            "muscle forces and the bones")
+        muscle_forces, bones, q, qdot = q, qdot, None, None
+        time = model.time
     stations_array(stations, region)  # refuse bad stations before the kinematics
     ctx = build_context(model, q, qdot, qddot, time, external_loads=external_loads, actuators=actuators,
                         actuator_forces=actuator_forces)

@@ -126,10 +126,12 @@ def body_motion(model: Model, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray
     reuse = (kinematics is not None and kinematics.omega is not None and kinematics.q.shape == q.shape
              and np.array_equal(kinematics.q, q))
     kin = kinematics if reuse else forward_kinematics(model, q)
-    kp = forward_kinematics(model, advance_coordinates(model, q, qdot, _H))
-    km = forward_kinematics(model, advance_coordinates(model, q, qdot, -_H))
-    wdot = (kp.omega - km.omega) / (2 * _H)
-    vdot = (kp.vel - km.vel) / (2 * _H)
+    # the twists at q + h qdot and q - h qdot in one pass over the frames (2F rows)
+    F = q.shape[0]
+    kpm = forward_kinematics(model, np.concatenate([advance_coordinates(model, q, qdot, _H),
+                                                    advance_coordinates(model, q, qdot, -_H)]))
+    wdot = (kpm.omega[:F] - kpm.omega[F:]) / (2 * _H)
+    vdot = (kpm.vel[:F] - kpm.vel[F:]) / (2 * _H)
     A = model.coordinate_affects_body.astype(float)  # (C, B)
     # spatial velocity/acceleration of each body about the ground origin
     w = np.einsum("cb,fcd,fc->fbd", A, kin.omega, qdot)
@@ -147,6 +149,9 @@ def body_motion(model: Model, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray
     return BodyMotion(omega=w, alpha=alpha, com=c, com_acc=ac, R=kin.R, p=kin.p), kin
 
 
+_body_motion = body_motion  # inverse_dynamics' keyword of that name hides the function
+
+
 def inverse_dynamics(
     model: Model,
     q: np.ndarray,
@@ -158,6 +163,7 @@ def inverse_dynamics(
     gravity: np.ndarray | None = None,
     opensim_defects: bool = True,
     kinematics=None,
+    body_motion: BodyMotion | None = None,
 ) -> np.ndarray:
     """Generalized forces (F, C) that reproduce the motion.
 
@@ -177,8 +183,14 @@ def inverse_dynamics(
     kinematics : Kinematics, optional
         ``forward_kinematics(model, q)`` already computed (e.g. ``muscle_geometry(...).kinematics``),
         reused when its coordinates are ``q`` (completed); otherwise computed here.
+    body_motion : BodyMotion, optional
+        :func:`body_motion` of these frames already computed (with ``kinematics``, which it then
+        needs; e.g. a :class:`~bonemech.mechanics.trial.Trial`'s), used as it is.
     """
-    bm, kin = body_motion(model, q, qdot, qddot, opensim_defects=opensim_defects, kinematics=kinematics)
+    if body_motion is not None and kinematics is not None:
+        bm, kin = body_motion, kinematics
+    else:
+        bm, kin = _body_motion(model, q, qdot, qddot, opensim_defects=opensim_defects, kinematics=kinematics)
     F = bm.omega.shape[0]
     g = model.gravity if gravity is None else np.asarray(gravity, dtype=float)
     if external_loads is not None:

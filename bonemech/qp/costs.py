@@ -114,6 +114,16 @@ class Cost:
     def __add__(self, other: "Cost") -> "CompositeCost":
         return CompositeCost([self, other])
 
+    def frames(self, rows) -> "Cost":
+        """The cost of the frames ``rows`` of its problem (for ``problem.subset(rows)``): itself,
+        unless it holds per-frame arrays (:class:`BendingCost`)."""
+        return self
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The registry names of its terms, in order (one for a single cost)."""
+        return (self.name,)
+
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in vars(self).items() if not isinstance(v, np.ndarray))
         return f"{type(self).__name__}({args})"
@@ -415,6 +425,10 @@ class BendingCost(Cost):
     def is_quadratic(self):
         return True
 
+    def frames(self, rows):
+        rows = np.atleast_1d(np.arange(self.A.shape[0])[rows])
+        return BendingCost(self.A[rows], self.b[rows], self.W, self.weight)
+
 
 class CompositeCost(Cost):
     """Sum of costs."""
@@ -436,6 +450,13 @@ class CompositeCost(Cost):
     @property
     def is_quadratic(self):
         return all(c.is_quadratic for c in self.costs)
+
+    def frames(self, rows):
+        return CompositeCost([c.frames(rows) for c in self.costs])
+
+    @property
+    def names(self):
+        return tuple(c.name for c in self.costs)
 
     def __repr__(self):
         return " + ".join(repr(c) for c in self.costs)

@@ -30,7 +30,7 @@ import numpy as np
 
 from bonemech.errors import DataError
 
-__all__ = ["StaticOptimizationProblem"]
+__all__ = ["ActuatorControls", "StaticOptimizationProblem", "actuator_controls", "static_optimization_problem"]
 
 
 def _as_array(name: str, value, shape: tuple[int, ...], dims: str) -> np.ndarray:
@@ -340,3 +340,113 @@ class StaticOptimizationProblem:
             max_isometric_force=self.max_isometric_force, muscle_names=self.muscle_names,
             coordinate_names=self.coordinate_names, actuator_names=self.actuator_names,
             frame_errors=self.frame_errors[idx])
+
+
+@dataclass(frozen=True)
+class ActuatorControls:
+    """The actuators of a problem (residuals, reserves): ``names`` (A,), ``optimal_force`` (A,)
+    N or N m, control bounds ``min_control``, ``max_control`` (A,), and ``map`` (F, A, C) or
+    (A, C): generalized force on each coordinate (all the model's) per unit actuator force."""
+
+    names: tuple[str, ...]
+    optimal_force: np.ndarray
+    min_control: np.ndarray
+    max_control: np.ndarray
+    map: np.ndarray
+
+
+def actuator_controls(model, actuators, kinematics) -> ActuatorControls | None:
+    """:class:`ActuatorControls` of the enabled actuators of an
+    :class:`~bonemech.io.actuators.ActuatorSet` at the poses ``kinematics`` (F frames);
+    None when it has none enabled (:func:`bonemech.mechanics.actuators.actuator_map`)."""
+    from bonemech.mechanics.actuators import actuator_map, enabled_arrays
+
+    if actuators is None:
+        return None
+    names, fopt, cmin, cmax = enabled_arrays(actuators)
+    if not names:
+        return None
+    return ActuatorControls(names, fopt, cmin, cmax, actuator_map(model, actuators, kinematics))
+
+
+def static_optimization_problem(
+    time: np.ndarray,
+    moment_arms: np.ndarray,
+    tau: np.ndarray,
+    bounds,
+    *,
+    muscles=slice(None),
+    coordinates=slice(None),
+    actuators: ActuatorControls | None = None,
+    tau_passive: np.ndarray | None = None,
+    min_activation: np.ndarray | None = None,
+    max_activation: np.ndarray | None = None,
+    max_isometric_force: np.ndarray | None = None,
+    muscle_names: Sequence[str] = (),
+    coordinate_names: Sequence[str] = (),
+    invalid_frames: str = "raise",
+) -> StaticOptimizationProblem:
+    """The static-optimization problem of muscle force bounds, actuators and the equilibrium of
+    the chosen coordinates: the one builder of the workflows and the studies.
+
+    Parameters
+    ----------
+    time : ndarray (F,)
+        s.
+    moment_arms : ndarray (F, M, C)
+        Moment arms of all muscles about all coordinates, m (``r = -dL/dq``).
+    tau : ndarray (F, C)
+        Inverse-dynamics generalized forces, N m or N.
+    bounds : ForceBounds or (passive, capacity)
+        Muscle forces ``F = passive + a * capacity`` (F, M) N: a
+        :class:`~bonemech.muscle.bounds.ForceBounds` (its ``passive`` and ``active_capacity``)
+        or the two arrays.
+    muscles : index, optional
+        The muscles taking part (indices, boolean mask or slice of the M); default all.
+    coordinates : index, optional
+        The coordinates whose equilibrium holds (e.g. the unlocked, independent ones); default all.
+    actuators : ActuatorControls, optional
+        Residual and reserve actuators; their ``map`` is over all C coordinates.
+    tau_passive : ndarray (F, C'), optional
+        Passive generalized forces of the chosen coordinates (ligaments), N m or N.
+    min_activation, max_activation, max_isometric_force : ndarray (M',), optional
+        Of the chosen muscles (defaults: 0, 1, none).
+    muscle_names, coordinate_names : sequence of str
+        Of the chosen muscles and coordinates.
+    invalid_frames : {"raise", "mark"}
+        See :class:`StaticOptimizationProblem`.
+
+    Returns
+    -------
+    StaticOptimizationProblem
+    """
+    if hasattr(bounds, "active_capacity"):
+        passive, capacity = bounds.passive, bounds.active_capacity
+    else:
+        passive, capacity = bounds
+    passive, capacity = np.asarray(passive), np.asarray(capacity)
+    R = np.asarray(moment_arms)[:, muscles][:, :, coordinates]
+    S = None
+    if actuators is not None:
+        S = np.asarray(actuators.map)
+        S = S[..., coordinates] if S.ndim == 3 else np.broadcast_to(S[:, coordinates], (R.shape[0],) +
+                                                                       S[:, coordinates].shape)
+    return StaticOptimizationProblem(
+        time=time,
+        moment_arms=R,
+        passive=passive[:, muscles],
+        capacity=capacity[:, muscles],
+        tau=np.asarray(tau)[:, coordinates],
+        actuator_map=S,
+        optimal_force=actuators.optimal_force if actuators is not None else None,
+        min_control=actuators.min_control if actuators is not None else None,
+        max_control=actuators.max_control if actuators is not None else None,
+        tau_passive=tau_passive,
+        min_activation=min_activation,
+        max_activation=max_activation,
+        max_isometric_force=max_isometric_force,
+        muscle_names=tuple(muscle_names),
+        coordinate_names=tuple(coordinate_names),
+        actuator_names=tuple(actuators.names) if actuators is not None else (),
+        invalid_frames=invalid_frames,
+    )
