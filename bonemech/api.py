@@ -300,20 +300,27 @@ def collapse_search(model, pose, **options):
     return _collapse(read_model(model), pose, **options)
 
 
-def passive_diagnostics(model, motion, **options):
+def passive_diagnostics(model, motion=None, **options):
     """Passive muscle forces and net passive moments over a motion
     (:func:`bonemech.studies.passive.passive_diagnostics`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` gives its model and frames (then ``motion``
+        is not given).
     motion : str, Path, Storage or Motion
         A file or Storage is differentiated as OpenSim's AnalyzeTool does.
     """
     from bonemech.io.motion import Motion
     from bonemech.io.storage import Storage
+    from bonemech.mechanics.trial import Trial
     from bonemech.studies.passive import passive_diagnostics as _passive
 
+    if isinstance(model, Trial):
+        if motion is not None:
+            raise DataError("motion: a Trial carries its motion; give passive_diagnostics(trial) alone")
+        model, motion = model.model, model.motion
     m = read_model(model)
     expect_type("motion", motion, (str, Path, Storage, Motion), MOTION_TYPES)
     return _passive(m, motion, **options)

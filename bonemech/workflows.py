@@ -480,7 +480,7 @@ class StaticOptimizationRun:
     coordinates: tuple[str, ...]
     files: tuple[Path, ...] = ()
     sections: object = None  # SectionLoads when bones were asked for
-    spec: str = ""  # the cost specification as given (or OpenSim's default)
+    spec: str = ""  # the cost solved: the specification as given (or OpenSim's), with the bending criterion's companions
     summary: object = None  # per-bone peaks at the diaphysis levels (bonemech.bones.summary), body weights
     cost: object = None  # the Cost solved (bonemech.qp.costs), the specification's terms and their companions
     trial: object = None  # the Trial (bonemech.mechanics.trial): motion, kinematics, geometry, dynamics
@@ -707,7 +707,6 @@ def static_optimization(
                       step_interval=step_interval, dedupe_time=dedupe_time)
     mo = trial.motion
     span = trial.span  # the recording: its ends are the edge frames
-    el = trial.external_loads
     reachable = bounds == "reachable"
     cols = list(m.unlocked_coordinates)
     muscles = use_model_force_set and not replace_force_set
@@ -775,6 +774,7 @@ def static_optimization(
                 extra.append(ActivationCost(p=2, weight=1e-6))  # muscles loading no chosen bone are determined
             if extra:
                 objective = CompositeCost([objective, *extra])
+                spec = " ".join([spec, *(c.to_spec() for c in extra)])  # the record names what was solved
         prefix = name or m.name
         try:
             if reachable:

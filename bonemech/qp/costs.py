@@ -124,6 +124,14 @@ class Cost:
         """The registry names of its terms, in order (one for a single cost)."""
         return (self.name,)
 
+    def to_spec(self) -> str:
+        """The specification of this cost (:func:`parse_cost` syntax) with its scalar
+        parameters, e.g. ``reserves:p=2,weight=1``; array parameters (weights, bending
+        matrices) are not written, so it describes a cost rather than rebuilding it."""
+        pars = [f"{k}={v}" if isinstance(v, bool) else f"{k}={v:g}" for k, v in vars(self).items()
+                if isinstance(v, (bool, int, float, np.number))]
+        return self.name + (":" + ",".join(pars) if pars else "")
+
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in vars(self).items() if not isinstance(v, np.ndarray))
         return f"{type(self).__name__}({args})"
@@ -457,6 +465,9 @@ class CompositeCost(Cost):
     @property
     def names(self):
         return tuple(c.name for c in self.costs)
+
+    def to_spec(self):
+        return " ".join(c.to_spec() for c in self.costs)
 
     def __repr__(self):
         return " + ".join(repr(c) for c in self.costs)

@@ -220,7 +220,8 @@ def standing_analysis(
     from bonemech.mechanics.inverse_dynamics import inverse_dynamics
     from bonemech.muscle.bounds import force_bounds
     from bonemech.muscle.inverse import inverse_muscle_dynamics
-    from bonemech.qp import StaticOptimizationProblem, solve_static_optimization
+    from bonemech.qp import solve_static_optimization
+    from bonemech.qp.problem import static_optimization_problem
     from bonemech.studies import recording as recmod
     from bonemech.studies.standing_model import StandingModel, load_standing_model, scale_standing_model
 
@@ -284,10 +285,9 @@ def standing_analysis(
     sec["bending_terms"] = _time.perf_counter() - t4
 
     t5 = _time.perf_counter()
-    problem = StaticOptimizationProblem(
-        time=time, moment_arms=R, passive=fmin, capacity=fmax - fmin, tau=tau, tau_passive=lig,
-        muscle_names=tuple(m.muscle_names[j] for j in mus), coordinate_names=tuple(m.coordinate_names[k] for k in crd),
-        max_isometric_force=par.max_isometric_force)
+    problem = static_optimization_problem(
+        time, R, tau, (fmin, fmax - fmin), tau_passive=lig, max_isometric_force=par.max_isometric_force,
+        muscle_names=tuple(m.muscle_names[j] for j in mus), coordinate_names=tuple(m.coordinate_names[k] for k in crd))
     res = solve_static_optimization(problem, cost, solver, arrays={"bending_A": A, "bending_b": b}, progress=False)
     F = res.forces
     sec["optimization"] = _time.perf_counter() - t5

@@ -75,7 +75,7 @@ def test_a_trial_gives_the_numbers_of_the_paths(model, trial):
     np.testing.assert_array_equal(by_trial.result.reserve_forces, by_paths.result.reserve_forces)
     np.testing.assert_array_equal(by_trial.sections.loads, by_paths.sections.loads)
     np.testing.assert_array_equal(by_trial.sections.edge(), by_paths.sections.edge())
-    assert by_trial.spec == by_paths.spec == "activation:p=2 bending"
+    assert by_trial.spec == by_paths.spec == "activation:p=2 bending reserves:weight=1,p=2"
     assert [c.name for c in by_trial.cost.costs] == ["activation", "bending", "reserves"]
 
 
@@ -203,3 +203,13 @@ def test_bad_inputs_beside_a_trial_are_refused(model, trial):
 def test_bm_trial_is_the_class():
     assert bm.Trial is Trial
     assert "Trial" in bm.__all__
+
+
+def test_the_passive_study_takes_a_trial(model):
+    t = Trial(model, WALK, time_range=(0.6, 0.62))
+    a = bm.passive_diagnostics(t)
+    b = bm.passive_diagnostics(model, t.motion)
+    np.testing.assert_array_equal(a.time, b.time)
+    np.testing.assert_array_equal(a.passive_force, b.passive_force)
+    with pytest.raises(DataError, match="a Trial carries its motion"):
+        bm.passive_diagnostics(t, WALK)

@@ -142,3 +142,58 @@ def test_result_table_and_sto_files(tmp_path):
     assert text.startswith("Static Optimization\nversion=1\n") and "Omitted 1 frame(s)" in text
     with pytest.raises(InfeasibleFrameError, match="1 frame\\(s\\) are not optimal"):
         res.write_sto(tmp_path, "x", on_infeasible="raise")
+
+
+def test_costs_compose_as_objects_and_describe_themselves():
+    """``to_spec`` writes a cost back in the parser's syntax (scalar parameters); ``frames``
+    cuts a cost with per-frame arrays (bending) to some frames and leaves the others as they are."""
+    from bonemech.qp.costs import ActivationCost, BendingCost, CompositeCost, ReserveCost, parse_cost
+
+    c = CompositeCost([parse_cost("activation:p=3"), ReserveCost(p=2), ActivationCost(p=2, weight=1e-6)])
+    assert c.names == ("activation", "reserves", "activation")
+    again = parse_cost(c.to_spec())
+    assert [(x.name, x.p, x.weight) for x in again.costs] == [(x.name, x.p, x.weight) for x in c.costs]
+    A = np.arange(24, dtype=float).reshape(4, 3, 2)
+    b = np.arange(12, dtype=float).reshape(4, 3)
+    both = BendingCost(A, b, W=np.array([1.0, 2.0, 3.0]), weight=0.5) + ReserveCost()
+    cut = both.frames([2])
+    assert cut.names == ("bending", "reserves") and cut.costs[1] is both.costs[1]
+    np.testing.assert_array_equal(cut.costs[0].A, A[2:3])
+    np.testing.assert_array_equal(cut.costs[0].b, b[2:3])
+    np.testing.assert_array_equal(cut.costs[0].W, np.diag([1.0, 2.0, 3.0]))
+    assert cut.costs[0].weight == 0.5
+    assert ReserveCost().frames([0]).to_spec() == "reserves:weight=1,p=2"
+
+
+def test_the_problem_builder_selects_muscles_coordinates_and_actuators():
+    """static_optimization_problem against the problem built by hand from the same arrays."""
+    from bonemech.muscle.bounds import ForceBounds
+    from bonemech.qp.problem import ActuatorControls, static_optimization_problem
+
+    rng = np.random.default_rng(3)
+    F, M, C = 4, 5, 3
+    R = rng.normal(size=(F, M, C))
+    tau = rng.normal(size=(F, C))
+    pas, cap = rng.uniform(0, 1, (F, M)), rng.uniform(1, 2, (F, M))
+    fb = ForceBounds("test", pas, cap, pas, pas + cap, {})
+    S = rng.normal(size=(2, C))
+    acts = ActuatorControls(("r0", "r1"), np.array([1.0, 2.0]), np.array([-1.0, -2.0]), np.array([1.0, 2.0]), S)
+    mus, crd = [0, 2, 3], [0, 2]
+    p = static_optimization_problem(np.arange(F, dtype=float), R, tau, fb, muscles=mus, coordinates=crd,
+                                    actuators=acts, muscle_names=("a", "c", "d"), coordinate_names=("x", "z"))
+    ref = StaticOptimizationProblem(
+        time=np.arange(F, dtype=float), moment_arms=R[:, mus][:, :, crd], passive=pas[:, mus], capacity=cap[:, mus],
+        tau=tau[:, crd], actuator_map=np.broadcast_to(S[:, crd], (F, 2, 2)), optimal_force=acts.optimal_force,
+        min_control=acts.min_control, max_control=acts.max_control, muscle_names=("a", "c", "d"),
+        coordinate_names=("x", "z"), actuator_names=("r0", "r1"))
+    for a, b in zip(p.equality(), ref.equality()):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(p.lower, ref.lower)
+    np.testing.assert_array_equal(p.upper, ref.upper)
+    assert p.actuator_names == ("r0", "r1") and p.n_muscles == 3
+    # per-frame actuator maps and (passive, capacity) pairs
+    q = static_optimization_problem(np.arange(F, dtype=float), R, tau, (pas, cap),
+                                    actuators=ActuatorControls(acts.names, acts.optimal_force, acts.min_control,
+                                                               acts.max_control, np.broadcast_to(S, (F, 2, C))))
+    np.testing.assert_array_equal(q.actuator_map, np.broadcast_to(S, (F, 2, C)))
+    assert static_optimization_problem(np.arange(F, dtype=float), R, tau, fb).n_actuators == 0
