@@ -120,18 +120,30 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'bonemech.api' has no attribute {name!r}")
 
 
+def _trial_or_none(model, motion, what: str):
+    """The Trial given as ``model`` (then ``motion`` must be None), else None."""
+    from bonemech.mechanics.trial import Trial
+
+    if not isinstance(model, Trial):
+        return None
+    if motion is not None:
+        raise DataError(f"motion: a Trial carries its motion; give {what}(trial) alone")
+    return model
+
+
 def _model_and_motion(model, motion):
     m = read_model(model)
     return m, read_motion(m, motion)
 
 
-def muscle_geometry(model, motion, *, moment_arms: bool = True):
+def muscle_geometry(model, motion=None, *, moment_arms: bool = True):
     """Musculotendon lengths, lengthening speeds and moment arms over a motion
     (:func:`bonemech.geometry.paths.muscle_geometry`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` returns its (kept) geometry.
     motion : str, Path, Storage or Motion
     moment_arms : bool
         Compute the moment arms (F, M, C) too.
@@ -143,16 +155,21 @@ def muscle_geometry(model, motion, *, moment_arms: bool = True):
     """
     from bonemech.geometry.paths import muscle_geometry as _geometry
 
-    m, mo = _model_and_motion(model, motion)
+    trial = _trial_or_none(model, motion, "muscle_geometry")
+    if trial is not None and moment_arms:
+        return trial.geometry
+    m, mo = (trial.model, trial.motion) if trial is not None else _model_and_motion(model, motion)
     return _geometry(m, mo.q, mo.qdot, moment_arms=moment_arms)
 
 
-def inverse_dynamics(model, motion, *, external_loads=None):
+def inverse_dynamics(model, motion=None, *, external_loads=None):
     """Generalized forces that reproduce a motion (:func:`bonemech.mechanics.inverse_dynamics.inverse_dynamics`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` returns its (kept) inverse dynamics, with its
+        external loads.
     motion : str, Path, Storage or Motion
     external_loads : str, Path or ExternalLoads, optional
 
@@ -164,17 +181,23 @@ def inverse_dynamics(model, motion, *, external_loads=None):
     from bonemech.mechanics.inverse_dynamics import inverse_dynamics as _id
     from bonemech.workflows import _external_loads_for
 
+    trial = _trial_or_none(model, motion, "inverse_dynamics")
+    if trial is not None:
+        if external_loads is not None:
+            raise DataError("external_loads: a Trial carries its external loads; give them to bonemech.Trial(...)")
+        return trial.inverse_dynamics
     m, mo = _model_and_motion(model, motion)
     el = None if external_loads is None else _external_loads_for(m, read_external_loads(external_loads), mo.time)
     return _id(m, mo.q, mo.qdot, mo.qddot, time=mo.time, external_loads=el)
 
 
-def force_bounds(model, motion, mode: str = "rigid_flv", *, include_passive: bool = False):
+def force_bounds(model, motion=None, mode: str = "rigid_flv", *, include_passive: bool = False):
     """Each muscle's force bounds at each frame of a motion (:func:`bonemech.muscle.bounds.force_bounds`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` gives its frames and its (kept) geometry.
     motion : str, Path, Storage or Motion
     mode : str
         A bounds mode (``bonemech.muscle.bounds.MODES``), default OpenSim's rigid-tendon
@@ -191,8 +214,12 @@ def force_bounds(model, motion, mode: str = "rigid_flv", *, include_passive: boo
     from bonemech.workflows import _check_bounds_mode
 
     _check_bounds_mode(mode)
-    m, mo = _model_and_motion(model, motion)
-    geo = muscle_geometry(m, mo, moment_arms=False)
+    trial = _trial_or_none(model, motion, "force_bounds")
+    if trial is not None:
+        m, mo, geo = trial.model, trial.motion, trial.geometry
+    else:
+        m, mo = _model_and_motion(model, motion)
+        geo = muscle_geometry(m, mo, moment_arms=False)
     return _bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, mode, include_passive=include_passive)
 
 

@@ -213,3 +213,19 @@ def test_the_passive_study_takes_a_trial(model):
     np.testing.assert_array_equal(a.passive_force, b.passive_force)
     with pytest.raises(DataError, match="a Trial carries its motion"):
         bm.passive_diagnostics(t, WALK)
+
+
+def test_the_curated_functions_take_a_trial(model, trial):
+    from bonemech.muscle.bounds import force_bounds
+
+    assert bm.muscle_geometry(trial) is trial.geometry
+    assert bm.inverse_dynamics(trial) is trial.inverse_dynamics
+    short = bm.muscle_geometry(trial, moment_arms=False)
+    np.testing.assert_array_equal(short.length, trial.geometry.length)
+    geo = trial.geometry
+    ref = force_bounds(model.muscle_parameters, geo.length, geo.speed, trial.time, "rigid_flv")
+    np.testing.assert_array_equal(bm.force_bounds(trial).force_max, ref.force_max)
+    with pytest.raises(DataError, match=r"motion: a Trial carries its motion; give muscle_geometry\(trial\) alone"):
+        bm.muscle_geometry(trial, WALK)
+    with pytest.raises(DataError, match="external_loads: a Trial carries its external loads"):
+        bm.inverse_dynamics(trial, external_loads=GRF)
