@@ -112,18 +112,38 @@ def read_external_loads(external_loads):
     return external_loads if isinstance(external_loads, ExternalLoads) else _read(external_loads)
 
 
+def __getattr__(name: str):
+    if name == "Trial":  # the class lives with the mechanics (bonemech.mechanics.trial)
+        from bonemech.mechanics.trial import Trial
+
+        return Trial
+    raise AttributeError(f"module 'bonemech.api' has no attribute {name!r}")
+
+
+def _trial_or_none(model, motion, what: str):
+    """The Trial given as ``model`` (then ``motion`` must be None), else None."""
+    from bonemech.mechanics.trial import Trial
+
+    if not isinstance(model, Trial):
+        return None
+    if motion is not None:
+        raise DataError(f"motion: a Trial carries its motion; give {what}(trial) alone")
+    return model
+
+
 def _model_and_motion(model, motion):
     m = read_model(model)
     return m, read_motion(m, motion)
 
 
-def muscle_geometry(model, motion, *, moment_arms: bool = True):
+def muscle_geometry(model, motion=None, *, moment_arms: bool = True):
     """Musculotendon lengths, lengthening speeds and moment arms over a motion
     (:func:`bonemech.geometry.paths.muscle_geometry`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` returns its (kept) geometry.
     motion : str, Path, Storage or Motion
     moment_arms : bool
         Compute the moment arms (F, M, C) too.
@@ -135,16 +155,21 @@ def muscle_geometry(model, motion, *, moment_arms: bool = True):
     """
     from bonemech.geometry.paths import muscle_geometry as _geometry
 
-    m, mo = _model_and_motion(model, motion)
+    trial = _trial_or_none(model, motion, "muscle_geometry")
+    if trial is not None and moment_arms:
+        return trial.geometry
+    m, mo = (trial.model, trial.motion) if trial is not None else _model_and_motion(model, motion)
     return _geometry(m, mo.q, mo.qdot, moment_arms=moment_arms)
 
 
-def inverse_dynamics(model, motion, *, external_loads=None):
+def inverse_dynamics(model, motion=None, *, external_loads=None):
     """Generalized forces that reproduce a motion (:func:`bonemech.mechanics.inverse_dynamics.inverse_dynamics`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` returns its (kept) inverse dynamics, with its
+        external loads.
     motion : str, Path, Storage or Motion
     external_loads : str, Path or ExternalLoads, optional
 
@@ -156,17 +181,23 @@ def inverse_dynamics(model, motion, *, external_loads=None):
     from bonemech.mechanics.inverse_dynamics import inverse_dynamics as _id
     from bonemech.workflows import _external_loads_for
 
+    trial = _trial_or_none(model, motion, "inverse_dynamics")
+    if trial is not None:
+        if external_loads is not None:
+            raise DataError("external_loads: a Trial carries its external loads; give them to bonemech.Trial(...)")
+        return trial.inverse_dynamics
     m, mo = _model_and_motion(model, motion)
     el = None if external_loads is None else _external_loads_for(m, read_external_loads(external_loads), mo.time)
     return _id(m, mo.q, mo.qdot, mo.qddot, time=mo.time, external_loads=el)
 
 
-def force_bounds(model, motion, mode: str = "rigid_flv", *, include_passive: bool = False):
+def force_bounds(model, motion=None, mode: str = "rigid_flv", *, include_passive: bool = False):
     """Each muscle's force bounds at each frame of a motion (:func:`bonemech.muscle.bounds.force_bounds`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` gives its frames and its (kept) geometry.
     motion : str, Path, Storage or Motion
     mode : str
         A bounds mode (``bonemech.muscle.bounds.MODES``), default OpenSim's rigid-tendon
@@ -183,19 +214,25 @@ def force_bounds(model, motion, mode: str = "rigid_flv", *, include_passive: boo
     from bonemech.workflows import _check_bounds_mode
 
     _check_bounds_mode(mode)
-    m, mo = _model_and_motion(model, motion)
-    geo = muscle_geometry(m, mo, moment_arms=False)
+    trial = _trial_or_none(model, motion, "force_bounds")
+    if trial is not None:
+        m, mo, geo = trial.model, trial.motion, trial.geometry
+    else:
+        m, mo = _model_and_motion(model, motion)
+        geo = muscle_geometry(m, mo, moment_arms=False)
     return _bounds(m.muscle_parameters, geo.length, geo.speed, mo.time, mode, include_passive=include_passive)
 
 
-def static_optimization(model, coordinates, **options):
+def static_optimization(model, coordinates=None, **options):
     """Static optimization of a trial as OpenSim's StaticOptimization poses it, optionally with
     section loads along bones (:func:`bonemech.workflows.static_optimization`; every option is
     that function's).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` brings its motion, external loads, time range
+        and filter (then ``coordinates`` and those options are not given).
     coordinates : str, Path or Storage
         The coordinates file; it is differentiated as OpenSim's AnalyzeTool does.
     **options
@@ -212,13 +249,14 @@ def static_optimization(model, coordinates, **options):
     return _so(model, coordinates, **options)
 
 
-def section_loads(model, coordinates, forces, **options):
+def section_loads(model, coordinates=None, forces=None, **options):
     """Section loads along bones from a trial and its muscle forces
     (:func:`bonemech.workflows.bone_loads_report`; every option is that function's).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        With a :class:`~bonemech.mechanics.trial.Trial`: ``section_loads(trial, forces, ...)``.
     coordinates : str, Path or Storage
     forces : str, Path or Storage
         Muscle (and actuator) forces, e.g. OpenSim's ``*_StaticOptimization_force.sto``.
@@ -234,13 +272,14 @@ def section_loads(model, coordinates, forces, **options):
     return bone_loads_report(model, coordinates, forces, **options)
 
 
-def joint_reactions(model, coordinates, forces, **options):
+def joint_reactions(model, coordinates=None, forces=None, **options):
     """Joint reaction loads as OpenSim's JointReaction reports them
     (:func:`bonemech.workflows.joint_reaction_files`; every option is that function's).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        With a :class:`~bonemech.mechanics.trial.Trial`: ``joint_reactions(trial, forces, ...)``.
     coordinates : str, Path or Storage
     forces : str, Path or Storage
     **options
@@ -294,20 +333,27 @@ def collapse_search(model, pose, **options):
     return _collapse(read_model(model), pose, **options)
 
 
-def passive_diagnostics(model, motion, **options):
+def passive_diagnostics(model, motion=None, **options):
     """Passive muscle forces and net passive moments over a motion
     (:func:`bonemech.studies.passive.passive_diagnostics`).
 
     Parameters
     ----------
-    model : str, Path or Model
+    model : str, Path, Model or Trial
+        A :class:`~bonemech.mechanics.trial.Trial` gives its model and frames (then ``motion``
+        is not given).
     motion : str, Path, Storage or Motion
         A file or Storage is differentiated as OpenSim's AnalyzeTool does.
     """
     from bonemech.io.motion import Motion
     from bonemech.io.storage import Storage
+    from bonemech.mechanics.trial import Trial
     from bonemech.studies.passive import passive_diagnostics as _passive
 
+    if isinstance(model, Trial):
+        if motion is not None:
+            raise DataError("motion: a Trial carries its motion; give passive_diagnostics(trial) alone")
+        model, motion = model.model, model.motion
     m = read_model(model)
     expect_type("motion", motion, (str, Path, Storage, Motion), MOTION_TYPES)
     return _passive(m, motion, **options)
