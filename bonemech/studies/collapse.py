@@ -67,7 +67,7 @@ from bonemech.model.model import Model
 
 __all__ = [
     "CollapseSetup", "CollapseResult", "LPThreshold", "collapse_setup", "collapse_search",
-    "collapse_threshold_lp", "load_pose", "NAMED_POSES", "muscle_groups", "register_cli",
+    "collapse_threshold_lp", "load_pose", "NAMED_POSES", "muscle_groups",
 ]
 
 #: named poses: name -> bundled file (``bonemech.models.bundled`` parts), read at its first row
@@ -960,73 +960,3 @@ def _collapse_search(model, pose, factors, *, time, stance_foot, foot_bodies, un
         else:
             result.write(out)
     return result
-
-
-# --------------------------------------------------------------------------- CLI
-def _cmd_collapse(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    pose = args.pose
-    res = collapse_search(
-        args.model, pose, time=args.time, stance_foot=args.stance_foot, foot_bodies=args.foot_bodies,
-        unlocked=args.unlocked, start=args.start, step=args.step, max_factor=args.max, ml_ratio=args.ml_ratio,
-        cop=args.cop, bounds=args.bounds, cost=" ".join(args.cost), actuators=args.actuators,
-        residual_tolerance=_tolerance_arg(args.residual_tolerance), solver=args.solver, out=args.out,
-        progress=True,
-    )
-    con = Console(soft_wrap=True)
-    if res.lp is not None:
-        tab = Table(title="limiting muscles at the LP threshold (dk*/dF_max)")
-        tab.add_column("muscle")
-        tab.add_column("group")
-        tab.add_column("BW per kN", justify="right")
-        st = res.setup
-        for mu, s in list(zip(res.lp.limiting, res.lp.sensitivity))[:10]:
-            tab.add_row(mu, st.groups[st.muscle_names.index(mu)], f"{1000 * s:.3f}")
-        con.print(tab)
-    for f in res.files:
-        con.print(f"wrote {f}")
-    return 130 if res.interrupted else 0
-
-
-def _tolerance_arg(text):
-    if text is None or text == "none":
-        return None
-    if text == "hicks":
-        return "hicks"
-    try:
-        return float(text)
-    except ValueError:
-        raise DataError(f"--residual-tolerance: expected none, hicks or a number (N, N m), found {text!r}") from None
-
-
-def register_cli(subparsers) -> None:
-    """Add ``bonemech collapse MODEL --pose POSE ...``."""
-    p = subparsers.add_parser(
-        "collapse", help="incremental vertical-GRF failure test of a static pose (limb collapse)",
-        description="Load a static single-support pose with ever larger vertical GRFs (body weights) until "
-                    "static optimization fails; print the rows and the exact LP threshold.")
-    p.add_argument("model", help=".osim model")
-    p.add_argument("--pose", required=True,
-                   help="coordinates file (FILE or FILE@TIME) or a named pose (" + ", ".join(NAMED_POSES) + ")")
-    p.add_argument("--time", type=float, default=None, help="time of the pose in a multi-row file (s)")
-    p.add_argument("--stance-foot", default="calcn_r", help="body the GRF acts on (default calcn_r)")
-    p.add_argument("--foot-bodies", nargs="+", default=None, metavar="BODY",
-                   help="bodies whose centres of mass give the default CoP (default: the stance foot and its child)")
-    p.add_argument("--unlocked", nargs="+", default=None, metavar="COORD",
-                   help="coordinates free to balance (default: rotations from the pelvis to the stance foot)")
-    p.add_argument("--start", type=float, default=0.2, help="first factor (BW)")
-    p.add_argument("--step", type=float, default=0.2, help="factor increment (BW)")
-    p.add_argument("--max", type=float, default=6.0, help="largest factor (BW)")
-    p.add_argument("--ml-ratio", type=float, default=ML_RATIO, help="medio-lateral / vertical GRF")
-    p.add_argument("--cop", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
-                   help="centre of pressure in ground (m)")
-    p.add_argument("--bounds", default="rigid_flv", choices=["constant", "rigid_flv", "equilibrium"])
-    p.add_argument("--cost", nargs="+", default=["activation:p=2"], help="cost terms (default activation:p=2)")
-    p.add_argument("--actuators", nargs="+", default=None, metavar="XML", help="residual/reserve actuator files")
-    p.add_argument("--residual-tolerance", default=None, metavar="none|hicks|NUMBER",
-                   help="bound on residuals (N, N m); default: the actuators' own control bounds")
-    p.add_argument("--solver", default="auto")
-    p.add_argument("--out", default="collapse_results", metavar="DIR")
-    p.set_defaults(func=_cmd_collapse)

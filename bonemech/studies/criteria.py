@@ -109,7 +109,7 @@ from bonemech.model.model import Model
 __all__ = [
     "CRITERIA", "RAJAGOPAL_EMG_CHANNELS", "ModelSpec", "TrialSpec", "CriteriaStudy", "CriteriaResult",
     "load_study", "run_criteria_study", "cycle_metrics", "increment_rates",
-    "combine_channels", "register_cli",
+    "combine_channels",
 ]
 
 #: seed 001's criteria: name -> activation exponent p of sum a^p
@@ -981,58 +981,3 @@ def _settings_notes(study: CriteriaStudy, pipeline) -> list[str]:
         f"on/off at {study.on_threshold:.0%} of each cycle's maximum; reserve use: cycles with a reserve above "
         f"{study.reserve_threshold:g} N m",
     ]
-
-
-# ------------------------------------------------------------------------------ CLI
-def _cmd_criteria(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    from bonemech.io.outputs import check_target
-
-    check_target(args.out)  # before any work
-    res = run_criteria_study(args.study, scheduler=args.scheduler, workers=args.workers, timeout=args.timeout,
-                             progress=not args.quiet)
-    con = Console()
-    files = res.write(args.out, figures=not args.no_figures)
-    s = res.summary_table()
-    tab = Table(title=f"{res.study.name}: mean over channels (on/off %, r, RMSE)")
-    for c in ("model", "scaling", "criterion", "on/off %", "r", "RMSE"):
-        tab.add_column(c)
-    for _, r in s.iterrows():
-        tab.add_row(r["model"], r["scaling"], r["criterion"], f"{r['on_off']:.1f}", f"{r['r']:.3f}", f"{r['rmse']:.3f}")
-    con.print(tab)
-    if len(res.failures):
-        con.print(f"[yellow]{len(res.failures)} frame(s) or combination(s) without a solution[/yellow] "
-                  f"(listed in criteria_failures.csv)")
-    for n in res.notes:
-        con.print(f"note: {n}", markup=False, highlight=False)
-    con.print(f"{len(res.study.combinations)} combinations x {len(res.study.trials)} trial(s) in "
-              f"{res.seconds['total']:.1f} s; wrote {len(files)} files under {args.out}")
-    bad, n = res.frames.get("failed", 0), res.frames.get("failed", 0) + res.frames.get("solved", 0)
-    if bad:
-        import sys
-
-        print(f"bonemech: {bad} of {n} static-optimization frames (over all combinations) have no solution; "
-              f"they are listed in criteria_failures.csv and left out of every metric (exit status 3)", file=sys.stderr)
-        return 3
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add ``bonemech criteria STUDY.toml``."""
-    p = subparsers.add_parser(
-        "criteria", help="models x scalings x criteria against EMG (seed 001)",
-        description="Run a criteria study file: static optimization of every model x scaling x criterion, "
-                    "excitations by inverse activation dynamics, agreement with EMG.")
-    p.add_argument("study", help="study file (.toml)")
-    p.add_argument("--scheduler", default=None,
-                   help="'local' (a Dask LocalCluster, the default unless the study file says otherwise), "
-                        "'none' (in-process) or tcp://HOST:8786")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes of the local cluster (default: the cores; 1 = in-process)")
-    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a scheduler address")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--no-figures", action="store_true", help="write the tables only")
-    p.add_argument("--out", default="criteria_results", metavar="DIR")
-    p.set_defaults(func=_cmd_criteria)

@@ -51,7 +51,7 @@ import numpy as np
 
 from bonemech.errors import DataError, ModelError
 
-__all__ = ["MonteCarloResult", "prepare_study", "run_montecarlo", "read_samples", "register_cli",
+__all__ = ["MonteCarloResult", "prepare_study", "run_montecarlo", "read_samples",
            "SAMPLE_COLUMNS"]
 
 #: Columns of samples.csv after the perturbation columns.
@@ -485,72 +485,3 @@ def _table_text(df, columns) -> str:
                 _fmt_float(float(worst)), lim]
         lines.append(",".join(out))
     return "\n".join(lines) + ("\n" if lines else "")
-
-
-# ------------------------------------------------------------------------------ CLI
-def _cmd_montecarlo(args) -> int:
-    from rich.console import Console
-
-    over = dict(speed=args.speed, seed=args.seed, max_samples=args.max_samples, batch_size=args.batch_size,
-                min_samples=args.min_samples, bounds=args.bounds, reference=args.reference, threshold=args.threshold,
-                frames=args.frames)
-    if args.thigh_support:
-        over["thigh_support"] = True
-    res = run_montecarlo(args.model, args.study, out=args.out, scheduler=args.scheduler, n_workers=args.workers,
-                         resume=args.resume, progress=not args.quiet, timeout=args.timeout, **over)
-    con = Console(soft_wrap=True)
-    if res.interrupted:
-        con.print(f"[yellow]interrupted[/yellow] after {res.n_samples} samples in order; the finished batches are in "
-                  f"{res.out}; continue with --resume")
-        return 130
-    s = res.summary()
-    con.print(f"{res.notes['geometry']}")
-    con.print(f"reference: {res.notes['reference']}")
-    con.print(f"{s['n_samples']} samples ({'converged' if res.converged else 'not converged'}), feasible "
-              f"{100 * s['feasible_fraction']:.1f}%")
-    con.print("minimum feasible OFL (% of baseline): " + ", ".join(
-        f"{g} {v:.1f}" for g, v in s["min_feasible_ofl_percent"].items()))
-    reg = res.analysis.regression
-    if reg.table is not None:
-        con.print("regression (odds ratio per %, 99% CI): " + "; ".join(
-            f"{t} {v[0]:.3f} ({v[1]:.3f}-{v[2]:.3f})" for t, v in reg.odds_ratios().items()))
-    else:
-        con.print(f"regression: {reg.note}")
-    if res.out is not None:
-        con.print(f"wrote {res.out}/report.md and {len(res.files)} files")
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add ``bonemech montecarlo [MODEL] [--study FILE] ...``."""
-    p = subparsers.add_parser(
-        "montecarlo", help="Monte Carlo of Hill parameters on an isokinetic knee extension (seed 000), on Dask",
-        description="Perturb the Hill parameters of the knee flexors, knee extensors and non-knee muscles within "
-                    "Table 1's bounds, solve the task's static optimization for every sample, and report which "
-                    "parameters decide whether the muscles can do it (feasible fraction, minimum feasible OFL, "
-                    "step-wise logistic regression).")
-    p.add_argument("model", nargs="?", default=None, help=".osim model (e.g. RajagopalLaiUhlrich2023.osim); "
-                                                            "or 'model' in the study file")
-    p.add_argument("--study", default=None, metavar="FILE", help="study file (.toml, .yaml): groups, bounds, settings")
-    p.add_argument("--speed", type=float, default=None, help="knee speed, deg/s (default 30)")
-    p.add_argument("--reference", default=None, metavar="STO",
-                   help="reference knee_extension_moment (N m; default: bonemech's SYNTHETIC reference)")
-    p.add_argument("--bounds", default=None, choices=["hill_integrated", "rigid_flv", "reachable"],
-                   help="muscle force bounds (default hill_integrated)")
-    p.add_argument("--threshold", type=float, default=None, help="feasible when |knee reserve| <= THRESHOLD x "
-                                                                  "reference (default 0.09)")
-    p.add_argument("--thigh-support", action="store_true",
-                   help="the seat and strap carry the pad load on the thigh (hip balances the leg's weight only)")
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--max-samples", type=int, default=None, help="stop here if not converged (default 100000)")
-    p.add_argument("--min-samples", type=int, default=None, help="check convergence from here on (default 2000)")
-    p.add_argument("--batch-size", type=int, default=None, help="samples per batch (default 500)")
-    p.add_argument("--frames", type=int, default=None, help="frames of the motion (default 51)")
-    p.add_argument("--scheduler", default="local",
-                   help="'local' (a Dask LocalCluster, default), 'none' (in-process) or tcp://HOST:8786")
-    p.add_argument("--workers", type=int, default=None, help="worker processes of the local cluster (default: cores)")
-    p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for a scheduler address")
-    p.add_argument("--resume", action="store_true", help="continue the study in --out")
-    p.add_argument("--out", default="montecarlo_results", metavar="DIR")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_montecarlo)

@@ -38,7 +38,7 @@ from bonemech.model.model import Model
 
 __all__ = [
     "PassiveResult", "PassiveComparison", "passive_diagnostics", "compare_passive", "coactivation_index",
-    "leg_static_optimization", "synthetic_pedalling", "PEDALLING_DEFAULTS", "ANTAGONIST_PAIRS", "register_cli",
+    "leg_static_optimization", "synthetic_pedalling", "PEDALLING_DEFAULTS", "ANTAGONIST_PAIRS",
 ]
 
 #: coordinate (side suffix added) whose positive moments flex -> the pair's name
@@ -526,71 +526,3 @@ def synthetic_pedalling(model, *, saddle_height: float | None = None, crank_leng
 
         st = read_storage(out)
     return st
-
-
-# ------------------------------------------------------------------------------ CLI
-def _cmd_passive(args) -> int:
-    from rich.console import Console
-
-    from bonemech import plots
-
-    con = Console()
-    models = {Path(p).stem: p for p in args.models}
-    side = args.side
-    if args.motion is None and not args.pedalling:
-        raise DataError("passive: give --motion FILE or --pedalling (a synthetic pedalling motion)")
-    from bonemech.io.outputs import write_table
-
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    motion = args.motion
-    percent_range = None
-    if args.pedalling:
-        first = next(iter(models.values()))
-        motion = out / "synthetic_pedalling.mot"
-        synthetic_pedalling(first, out=motion, side=side)
-        percent_range = (50.0, 100.0)
-        con.print(f"[yellow]{SYNTHETIC_LABEL}[/yellow] pedalling motion from crank geometry -> {motion}")
-    cmp = compare_passive(models, motion, tendon=args.tendon, lowpass=args.lowpass,
-                          static_optimization=args.so, external_loads=args.external_loads, side=side)
-    coords = [c for c in (f"hip_flexion_{side}", f"knee_angle_{side}", f"ankle_angle_{side}")
-              if c in next(iter(cmp.results.values())).coordinates]
-    write_table(out / "passive_moments.csv", cmp.to_dataframe(), float_format="%.6g")
-    pk = cmp.peak(coords, percent_range=percent_range)
-    write_table(out / "passive_peaks.csv", pk, float_format="%.6g")
-    for c in coords:
-        for name, r in cmp.results.items():
-            write_table(out / f"top_{name}_{c}.csv", r.top_contributors(c, n=args.top), float_format="%.6g")
-    plots.save(cmp.figure(coords), out / "passive_moments.png")
-    label = f" [yellow]({SYNTHETIC_LABEL})[/yellow]" if cmp.synthetic else ""
-    where = " in the upstroke (50-100 %)" if percent_range else ""
-    for _, r in pk.iterrows():
-        con.print(f"{r['model']}: peak net passive {r['coordinate']} moment{where} {r['peak_passive_moment']:+.1f} N m "
-                  f"at {r['angle_deg']:.0f} deg{label}", highlight=False)
-    if cmp.coactivation is not None:
-        write_table(out / "coactivation.csv", cmp.coactivation, float_format="%.6g")
-        con.print("static optimization of the leg with the passive fibre forces in the equilibrium "
-                  "(F = passive + a * capacity; OpenSim's StaticOptimization leaves them out)", highlight=False)
-        for _, r in cmp.coactivation.iterrows():
-            con.print(f"{r['model']}: co-activation index, {r['pair']}: {r['index']:.3f}", highlight=False)
-    con.print(f"wrote {out}")
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add ``bonemech passive MODEL... --motion FILE``."""
-    p = subparsers.add_parser(
-        "passive", help="net passive moments, passive fibre forces and co-activation of models (seed 002)",
-        description="Passive-force diagnostics of one or more models on the same motion (or on a synthetic "
-                    "pedalling motion made from crank geometry).")
-    p.add_argument("models", nargs="+", help=".osim models (named by file name)")
-    p.add_argument("--motion", default=None, help="coordinates .mot/.sto")
-    p.add_argument("--pedalling", action="store_true", help="use a SYNTHETIC pedalling motion (crank geometry defaults)")
-    p.add_argument("--tendon", default="rigid", choices=["rigid", "equilibrium"])
-    p.add_argument("--so", action="store_true", help="also one-leg static optimization and the co-activation index")
-    p.add_argument("--external-loads", default=None, metavar="XML", help="ExternalLoads for the static optimization")
-    p.add_argument("--side", default="r", choices=["r", "l"])
-    p.add_argument("--lowpass", type=float, default=None, metavar="HZ")
-    p.add_argument("--top", type=int, default=5, help="top contributors to list per coordinate")
-    p.add_argument("--out", default="passive_results", metavar="DIR")
-    p.set_defaults(func=_cmd_passive)

@@ -1,0 +1,7 @@
+"""``python -m bonemech.cli``: the ``bonemech`` program."""
+
+import sys
+
+from bonemech.cli import main
+
+sys.exit(main())
