@@ -48,6 +48,7 @@ __all__ = [
     "Storage",
     "read_storage",
     "write_storage",
+    "format_table",
     "check_rotations_in_degrees",
 ]
 
@@ -550,18 +551,137 @@ def write_storage(
         "\t".join(["time", *labels]),
     ]
     table = np.column_stack([t, d]) if d.size or t.size else np.zeros((0, 1 + len(labels)))
-    # one %-format per row (not per value): ~5x faster on wide result files
-    row_fmt = "\t".join(["%.17g"] * table.shape[1])
-    body = "\n".join(row_fmt % tuple(row) for row in table.tolist())
+    body = format_table(table)
     from bonemech.io.outputs import atomic_file
 
     # complete or absent: written under a temporary name, renamed when whole
     with atomic_file(p) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write("\n".join(out) + "\n")
-            if body:
-                fh.write(body + "\n")
+        with open(tmp, "wb") as fh:
+            fh.write(("\n".join(out) + "\n").encode("utf-8"))
+            fh.write(body)
     return p
+
+
+# ------------------------------------------------------------------ %.17g, vectorised
+_SPLIT = 134217729.0  # 2**27 + 1: Dekker's split of a double into two 26-bit halves
+_POW10 = 10.0 ** np.arange(23)  # exact doubles (5**22 < 2**53)
+_LUT4 = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode(), np.uint8).reshape(10000, 4)
+
+
+def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``p, e`` with ``p + e == a * b`` exactly (Dekker 1971, "A floating-point technique for
+    extending the available precision"; no overflow or underflow for the values used here)."""
+    p = a * b
+    t = _SPLIT * a
+    ah = t - (t - a)
+    al = a - ah
+    t = _SPLIT * b
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def _digits17(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Decimal exponent X (int64), the 17 correctly rounded significant digits D (int64,
+    10**16 <= D < 10**17) of each ``a > 0``, and where they hold (``a`` in [1e-6, 1e17): there
+    ``a * 10**(16 - X)`` is one product of two doubles, exact as a double-double)."""
+    with np.errstate(all="ignore"):
+        X = np.floor(np.log10(a)).astype(np.int64)
+        ok = (X >= -6) & (X <= 16)
+        for _ in range(3):  # the logarithm may miss the decade by one next to a power of ten
+            hi, lo = _two_product(a, _POW10[np.clip(16 - X, 0, 22)])
+            below = (hi < 1e16) | ((hi == 1e16) & (lo < 0))
+            above = (hi > 1e17) | ((hi == 1e17) & (lo >= 0))
+            if not ((below | above) & ok).any():
+                break
+            X = X - below + above
+            ok &= (X >= -6) & (X <= 16)
+        ok &= ~(below | above)
+        # hi >= 1e16 > 2**53 is an even integer, so lo rounded half to even rounds hi + lo so
+        D = np.where(ok, hi, 1e16).astype(np.int64) + np.rint(np.where(ok, lo, 0.0)).astype(np.int64)
+    carry = D == 10 ** 17  # 99999999999999999.5 and above: one more decade
+    D[carry] = 10 ** 16
+    return X + carry, D, ok
+
+
+def _chars17(D: np.ndarray) -> np.ndarray:
+    """The 17 digits of each D (10**16 <= D < 10**17) as ASCII codes, shape (n, 17)."""
+    h, low = np.divmod(D, 10 ** 8)
+    out = np.empty((D.size, 17), np.uint8)
+    first, h = np.divmod(h, 10 ** 8)
+    out[:, 0] = first + 48
+    for col, part in ((1, h), (9, low)):
+        u, v = np.divmod(part, 10 ** 4)
+        out[:, col: col + 4] = _LUT4[u]
+        out[:, col + 4: col + 8] = _LUT4[v]
+    return out
+
+
+def format_table(table: np.ndarray) -> bytes:
+    """The rows of ``table`` (finite floats, shape (n_rows, n_columns)) as text: each value as
+    ``"%.17g" % value``, tab-separated, each row ending in a newline.
+
+    Byte for byte the same as ``"".join("\t".join("%.17g" % v for v in row) + "\n" for row in
+    table)``, five or more times faster on result files: the 17 digits of a value in [1e-6, 1e17)
+    come from its exact product with a power of ten (a double-double, so the rounding is
+    C's: half to even on the exact binary value), and the characters are laid out with array
+    operations; other values (and zeros) are formatted by Python.
+    """
+    t = np.asarray(table, dtype=float)
+    if t.ndim != 2 or not t.size:
+        return b""
+    C = t.shape[1]
+    x = t.ravel()
+    N = x.size
+    neg = np.signbit(x)
+    a = np.abs(x)
+    zero = a == 0
+    X, D, fast = _digits17(np.where(zero, 1.0, a))
+    fast &= ~zero
+    slow = np.flatnonzero(~fast & ~zero)
+    texts = ("\n".join(["%.17g"] * slow.size) % tuple(a[slow].tolist())).encode().split(b"\n") if slow.size else []
+    Xf = X[fast]
+    longest = 22 if Xf.size and (Xf.min() < 0 or Xf.max() > 16) else 18
+    width = 2 + max([longest] + [len(s) for s in texts])  # sign, characters, separator
+    buf = np.empty((N, width), np.uint8)
+    buf[:, 0] = 45  # '-', kept for the negative values only
+    length = np.ones(N, np.intp)  # characters after the sign
+    Xs = np.where(fast, X + 7, 0)  # decade e (-6 to 17) at e + 7; 0: not formatted here
+    for e in (np.flatnonzero(np.bincount(Xs)[1:]) + 1 - 7).tolist():
+        rows = np.flatnonzero(Xs == e + 7)
+        d = _chars17(D[rows])
+        z = np.where((d[:, 1:] == 48).all(axis=1), 16, (d[:, :0:-1] != 48).argmax(axis=1))  # trailing zeros
+        if -4 <= e < 17:  # %g: fixed point for the decimal exponents -4 to precision - 1
+            if e >= 0:
+                buf[rows, 1: e + 2] = d[:, : e + 1]
+                buf[rows, e + 2] = 46
+                buf[rows, e + 3: 19] = d[:, e + 1:]
+                nfrac = np.maximum(16 - e - z, 0)
+                length[rows] = e + 1 + np.where(nfrac > 0, 1 + nfrac, 0)
+            else:
+                buf[rows, 1] = 48
+                buf[rows, 2] = 46
+                buf[rows, 3: 2 - e] = 48
+                buf[rows, 2 - e: 19 - e] = d
+                length[rows] = 18 - e - z
+        else:  # d.dddde-XX
+            ex = np.frombuffer(f"e{'-' if e < 0 else '+'}{abs(e):02d}".encode(), np.uint8)
+            buf[rows, 1] = d[:, 0]
+            buf[rows, 2] = 46
+            buf[rows, 3: 19] = d[:, 1:]
+            kept = np.where(z < 16, 18 - z, 1)
+            buf[rows[:, None], 1 + kept[:, None] + np.arange(ex.size)] = ex
+            length[rows] = kept + ex.size
+    buf[zero, 1] = 48
+    for i, s in zip(slow.tolist(), texts):
+        buf[i, 1: 1 + len(s)] = np.frombuffer(s, np.uint8)
+        length[i] = len(s)
+    end = 1 + length
+    buf[np.arange(N), end] = 9  # tab
+    buf[np.arange(C - 1, N, C), end[C - 1:: C]] = 10  # newline after a row's last value
+    keep = np.arange(width) <= end[:, None]
+    keep[:, 0] = neg
+    return buf[keep].tobytes()
 
 
 def check_rotations_in_degrees(
