@@ -81,7 +81,9 @@ def _paths_of(value):
     return None
 
 
-def _inputs(**kw) -> dict:
+def _inputs(*, loaded_external_loads=None, **kw) -> dict:
+    """The input files of a run for its manifest; ``loaded_external_loads``: the external loads
+    already read from ``kw["external_loads"]`` (their data file is then not read again)."""
     out = {}
     for k, v in kw.items():
         p = _paths_of(v)
@@ -90,6 +92,8 @@ def _inputs(**kw) -> dict:
     el = kw.get("external_loads")
     if el is not None and not isinstance(el, (str, Path)) and getattr(el, "datafile", None):
         out["external_loads_data"] = el.datafile
+    elif isinstance(el, (str, Path)) and loaded_external_loads is not None:
+        out["external_loads_data"] = loaded_external_loads.datafile
     elif isinstance(el, (str, Path)) and Path(el).is_file():
         try:
             from bonemech.io.external_loads import read_external_loads
@@ -699,7 +703,6 @@ def static_optimization(
     if isinstance(activation_exponent, bool) or not isinstance(activation_exponent, (int, float, np.number)):
         expect_type("activation_exponent", activation_exponent, float, "a number >= 1")
     bones = check_bones(m, bones)
-    inputs = _inputs(model=m, coordinates=coordinates, external_loads=external_loads, actuators=actuators)
     options = dict(cost=cost, activation_exponent=activation_exponent, bounds=bounds, include_passive=include_passive,
                    solver=solver, lowpass=lowpass, time_range=time_range, bones=bones, stations=stations,
                    plane=plane, bone_stations=bone_stations, dedupe_time=dedupe_time,
@@ -713,6 +716,8 @@ def static_optimization(
     pad = mo.n_frames // 2 if lowpass is not None and lowpass >= 0 else 0
     mo = mo.select(analyze_frames(mo.time, time_range, step_interval, pad, mo.source))
     el = _external_loads_for(m, external_loads, mo.time)
+    inputs = _inputs(model=m, coordinates=coordinates, external_loads=external_loads, actuators=actuators,
+                     loaded_external_loads=el)  # the loads are read once
     reachable = bounds == "reachable"
     cols = list(m.unlocked_coordinates)
     muscles = use_model_force_set and not replace_force_set

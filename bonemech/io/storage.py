@@ -421,7 +421,9 @@ def _check_time_spacing(src, time, table, row_lines, dedupe):
     if time.size < 3:
         return time, table
     dt = np.diff(time)
-    h = float(np.median(dt))
+    from bonemech.model.splines import median
+
+    h = median(dt)
     close = dt < NEAR_DUPLICATE_STEP * h
     if not close.any():
         return time, table

@@ -26,7 +26,7 @@ import numpy as np
 
 from bonemech.errors import DataError
 
-__all__ = ["natural_cubic", "natural_quintic_derivatives", "NaturalCubicSpline", "solve_block_tridiagonal"]
+__all__ = ["natural_cubic", "natural_quintic_derivatives", "NaturalCubicSpline", "solve_block_tridiagonal", "median"]
 
 
 def _check(x, y, min_points: int, what: str):
@@ -177,6 +177,21 @@ _G = np.array([[36.0, 72.0, 120.0], [72.0, 192.0, 360.0], [120.0, 360.0, 720.0]]
 _K = _A.T @ _G @ _A  # (6, 6): energy of one interval in its local Hermite values
 
 
+def median(x: np.ndarray) -> float:
+    """The median of the values of ``x``, bit for bit ``float(np.median(x))`` (the middle value,
+    or the mean ``(a + b) / 2`` of the two middle ones), without the import of ``numpy.ma`` that
+    the first ``np.median`` of a process costs (~60 ms)."""
+    v = np.asarray(x, dtype=float).ravel()
+    n = v.size
+    if n == 0 or np.isnan(v).any():
+        return float(np.median(v))
+    k = n // 2
+    if n % 2:
+        return float(np.partition(v, k)[k])
+    part = np.partition(v, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
 def natural_quintic_derivatives(x, y) -> tuple[np.ndarray, np.ndarray]:
     """First and second derivatives at the samples of the natural interpolating quintic spline.
 
@@ -205,7 +220,7 @@ def natural_quintic_derivatives(x, y) -> tuple[np.ndarray, np.ndarray]:
     n = x.shape[0]
     shape = y.shape
     cols = y.reshape(n, -1)
-    H = float(np.median(h))
+    H = median(h)
     r = h / H
     sc = np.stack([np.ones_like(r), r, r * r, np.ones_like(r), r, r * r], axis=1)  # (n-1, 6)
     K = _K[None] * (sc[:, :, None] * sc[:, None, :]) * r[:, None, None] ** -5  # (n-1, 6, 6)
