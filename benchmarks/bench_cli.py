@@ -8,7 +8,7 @@ Times, in one run of this script:
   ground reactions), median of ``--repeat`` after one warm-up run;
 - OpenSim's StaticOptimization on the same setup as a whole process
   (``python -c "import opensim; opensim.AnalyzeTool(setup).run()"``), once over all 1500 frames
-  (about 110 s on the 2-core development machine). ``--opensim-frames N`` times it on the first
+  (about 110 s on the 2-core development machine; ``--opensim-repeat N``: the median of N runs). ``--opensim-frames N`` times it on the first
   N frames instead and scales the time to 1500 frames (the output then says so);
 
 then the ratio OpenSim / bonemech, and the largest difference between the activations the two
@@ -17,7 +17,7 @@ wrote (the same job). Every process runs in a copy of the setup's folder, with b
 the CPU time (user + system) of the process is printed: on a machine that other work loads, it
 moves much less than the wall clock (the ratio is still taken on wall-clock times).
 
-Run: ``python benchmarks/bench_cli.py [--repeat 5] [--opensim-frames N] [--skip-opensim]``
+Run: ``python benchmarks/bench_cli.py [--repeat 5] [--opensim-repeat 1] [--opensim-frames N] [--skip-opensim]``
 """
 
 from __future__ import annotations
@@ -102,9 +102,13 @@ def main() -> None:
     ap.add_argument("--repeat-import", type=int, default=11, help="runs of python -c 'import bonemech' (default 11)")
     ap.add_argument("--opensim-frames", type=int, default=None, metavar="N",
                     help="time OpenSim on the first N frames and scale to 1500 (default: all frames)")
+    ap.add_argument("--opensim-repeat", type=int, default=1, metavar="N",
+                    help="runs of OpenSim's StaticOptimization, median (default 1: about 110 s each)")
     ap.add_argument("--skip-opensim", action="store_true")
     args = ap.parse_args()
 
+    print("load average (1, 5, 15 min) at the start: " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
+          + f" on {os.cpu_count()} cores")
     src = shared_data() / "opensim" / "gait2392"
     with tempfile.TemporaryDirectory(prefix="bench_cli_") as tmp:
         folder = Path(tmp) / "gait2392"
@@ -126,8 +130,8 @@ def main() -> None:
 
         n = args.opensim_frames
         setup = _setup_for(folder, n, "ResultsOpenSim")
-        os_t = _wall([py, "-c", OPENSIM, setup.name], folder)
-        os_cpu = _CPU[0]
+        os_t, os_runs, os_cpu = _median([py, "-c", OPENSIM, setup.name], folder, max(1, args.opensim_repeat))
+        os_of = f"median of {len(os_runs)} ({', '.join(f'{t:.1f}' for t in os_runs)})" if len(os_runs) > 1 else "one run"
         from bonemech.io.storage import read_storage
 
         ours = read_storage(folder / "ResultsBonemech" / "subject01_StaticOptimization_activation.sto")
@@ -138,15 +142,16 @@ def main() -> None:
         dev = abs(ours.columns(labels)[idx] - theirs.columns(labels)).max()
         if n is None:
             full = os_t
-            print(f"OpenSim 4.6 AnalyzeTool (StaticOptimization), whole process, {rows} frames: {os_t:.1f} s, "
-                  f"CPU {os_cpu:.1f} s")
+            print(f"OpenSim 4.6 AnalyzeTool (StaticOptimization), whole process, {rows} frames: {os_t:.1f} s "
+                  f"({os_of}), CPU {os_cpu:.1f} s")
         else:
             full = os_t * FULL_FRAMES / rows
             print(f"OpenSim 4.6 AnalyzeTool (StaticOptimization), whole process, on a SUBSET of {rows} frames: "
-                  f"{os_t:.1f} s (CPU {os_cpu:.1f} s), scaled to {FULL_FRAMES} frames: {full:.1f} s (x {FULL_FRAMES}/{rows})")
+                  f"{os_t:.1f} s ({os_of}, CPU {os_cpu:.1f} s), scaled to {FULL_FRAMES} frames: {full:.1f} s (x {FULL_FRAMES}/{rows})")
         print(f"max |activation bonemech - OpenSim| over {rows} frames and {len(labels)} columns: {dev:.2e}")
         print(f"ratio OpenSim / bonemech (whole processes): {full / bm:.0f}x"
               + (f" (CPU times: {os_cpu / bm_cpu:.0f}x)" if n is None else ""))
+        print("load average at the end: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
 
 
 if __name__ == "__main__":
