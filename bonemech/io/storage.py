@@ -568,6 +568,7 @@ def write_storage(
 _SPLIT = 134217729.0  # 2**27 + 1: Dekker's split of a double into two 26-bit halves
 _POW10 = 10.0 ** np.arange(23)  # exact doubles (5**22 < 2**53)
 _LUT4 = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode(), np.uint8).reshape(10000, 4)
+_TZ4 = np.array([len(f"{i:04d}") - len(f"{i:04d}".rstrip("0")) for i in range(10000)], np.intp)  # trailing zeros
 
 
 def _two_product(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -606,17 +607,24 @@ def _digits17(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return X + carry, D, ok
 
 
-def _chars17(D: np.ndarray) -> np.ndarray:
-    """The 17 digits of each D (10**16 <= D < 10**17) as ASCII codes, shape (n, 17)."""
-    h, low = np.divmod(D, 10 ** 8)
+def _chars17(D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 17 digits of each D (10**16 <= D < 10**17) as ASCII codes, shape (n, 17), and the
+    number of trailing zeros among the last 16 (0 to 16). Floor division, not ``np.divmod``
+    (which is an order of magnitude slower on int64)."""
     out = np.empty((D.size, 17), np.uint8)
-    first, h = np.divmod(h, 10 ** 8)
+    first = D // 10 ** 16
     out[:, 0] = first + 48
-    for col, part in ((1, h), (9, low)):
-        u, v = np.divmod(part, 10 ** 4)
-        out[:, col: col + 4] = _LUT4[u]
-        out[:, col + 4: col + 8] = _LUT4[v]
-    return out
+    rest = D - first * 10 ** 16
+    tz = np.full(D.size, 16, np.intp)
+    found = np.zeros(D.size, bool)
+    for col, scale in ((13, 1), (9, 10 ** 4), (5, 10 ** 8), (1, 10 ** 12)):  # last 4 digits first
+        q = rest // scale if scale > 1 else rest
+        chunk = q - (q // 10 ** 4) * 10 ** 4
+        out[:, col: col + 4] = _LUT4[chunk]
+        new = ~found & (chunk != 0)
+        tz[new] = (16 - col - 3) + _TZ4[chunk[new]]
+        found |= new
+    return out, tz
 
 
 def format_table(table: np.ndarray) -> bytes:
@@ -651,8 +659,7 @@ def format_table(table: np.ndarray) -> bytes:
     Xs = np.where(fast, X + 7, 0)  # decade e (-6 to 17) at e + 7; 0: not formatted here
     for e in (np.flatnonzero(np.bincount(Xs)[1:]) + 1 - 7).tolist():
         rows = np.flatnonzero(Xs == e + 7)
-        d = _chars17(D[rows])
-        z = np.where((d[:, 1:] == 48).all(axis=1), 16, (d[:, :0:-1] != 48).argmax(axis=1))  # trailing zeros
+        d, z = _chars17(D[rows])
         if -4 <= e < 17:  # %g: fixed point for the decimal exponents -4 to precision - 1
             if e >= 0:
                 buf[rows, 1: e + 2] = d[:, : e + 1]

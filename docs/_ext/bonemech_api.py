@@ -34,8 +34,8 @@ def modules() -> list[tuple[str, bool]]:
 
     found = [("bonemech", True)]
     for info in pkgutil.walk_packages(bonemech.__path__, "bonemech."):
-        if info.name.startswith("bonemech.bundled"):
-            continue
+        if info.name.startswith("bonemech.bundled") or info.name.endswith(".__main__"):
+            continue  # data; the ``python -m`` entry point (no API)
         found.append((info.name, info.ispkg))
     return sorted(found)
 
