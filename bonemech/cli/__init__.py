@@ -9,6 +9,11 @@ traceback with ``BONEMECH_DEBUG=1``). Warnings are printed by one formatter, one
 
 Output folders: a run replaces the previous run's files in its ``--out`` as a set (see
 :mod:`bonemech.io.outputs`); ``run.json``, written last, describes the run.
+
+Every subcommand is registered here: the core ones in this module, the studies' in
+:mod:`bonemech.cli.studies` (the study modules neither parse arguments nor print). Building the
+parser imports no computation: the handlers import what they call, and the choices that come
+from a registry (the force bound modes) are read when argparse needs them.
 """
 
 from __future__ import annotations
