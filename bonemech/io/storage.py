@@ -631,11 +631,21 @@ def format_table(table: np.ndarray) -> bytes:
     """The rows of ``table`` (finite floats, shape (n_rows, n_columns)) as text: each value as
     ``"%.17g" % value``, tab-separated, each row ending in a newline.
 
-    Byte for byte the same as ``"".join("\t".join("%.17g" % v for v in row) + "\n" for row in
-    table)``, five or more times faster on result files: the 17 digits of a value in [1e-6, 1e17)
-    come from its exact product with a power of ten (a double-double, so the rounding is
-    C's: half to even on the exact binary value), and the characters are laid out with array
-    operations; other values (and zeros) are formatted by Python.
+    Byte for byte the same as formatting each value with ``"%.17g"`` in Python, without a
+    Python call per value: the 17 digits of a value in [1e-6, 1e17) come from its exact product
+    with a power of ten (a double-double, so the rounding is C's: half to even on the exact
+    binary value), and the characters are laid out with array operations; other values (and
+    zeros) are formatted by Python.
+
+    Parameters
+    ----------
+    table : array_like, shape (n_rows, n_columns)
+        Finite values.
+
+    Returns
+    -------
+    bytes
+        ASCII text; empty for a table without values.
     """
     t = np.asarray(table, dtype=float)
     if t.ndim != 2 or not t.size:
