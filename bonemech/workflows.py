@@ -82,7 +82,9 @@ def _paths_of(value):
     return None
 
 
-def _inputs(**kw) -> dict:
+def _inputs(*, loaded_external_loads=None, **kw) -> dict:
+    """The input files of a run for its manifest; ``loaded_external_loads``: the external loads
+    already read from ``kw["external_loads"]`` (their data file is then not read again)."""
     out = {}
     for k, v in kw.items():
         p = _paths_of(v)
@@ -91,6 +93,8 @@ def _inputs(**kw) -> dict:
     el = kw.get("external_loads")
     if el is not None and not isinstance(el, (str, Path)) and getattr(el, "datafile", None):
         out["external_loads_data"] = el.datafile
+    elif isinstance(el, (str, Path)) and loaded_external_loads is not None:
+        out["external_loads_data"] = loaded_external_loads.datafile
     elif isinstance(el, (str, Path)) and Path(el).is_file():
         try:
             from bonemech.io.external_loads import read_external_loads
@@ -696,10 +700,7 @@ def static_optimization(
     if isinstance(activation_exponent, bool) or not isinstance(activation_exponent, (int, float, np.number)):
         expect_type("activation_exponent", activation_exponent, float, "a number >= 1")
     bones = check_bones(m, bones)
-    if trial is not None:
-        inputs = _inputs(model=m, coordinates=trial.motion, external_loads=trial.external_loads, actuators=actuators)
-    else:
-        inputs = _inputs(model=m, coordinates=coordinates, external_loads=external_loads, actuators=actuators)
+    given_trial = trial is not None
     options = dict(cost=cost, activation_exponent=activation_exponent, bounds=bounds, include_passive=include_passive,
                    solver=solver, lowpass=lowpass if trial is None else trial.lowpass,
                    time_range=time_range if trial is None else trial.time_range, bones=bones, stations=stations,
@@ -712,6 +713,11 @@ def static_optimization(
         # then hands the analysis the frames of its time range and step interval
         trial = Trial(m, coordinates, external_loads, time_range=time_range, lowpass=lowpass,
                       step_interval=step_interval, dedupe_time=dedupe_time)
+    if given_trial:
+        inputs = _inputs(model=m, coordinates=trial.motion, external_loads=trial.external_loads, actuators=actuators)
+    else:  # the loads are read once: the manifest takes their data file from the Trial's
+        inputs = _inputs(model=m, coordinates=coordinates, external_loads=external_loads, actuators=actuators,
+                         loaded_external_loads=trial.external_loads)
     mo = trial.motion
     span = trial.span  # the recording: its ends are the edge frames
     reachable = bounds == "reachable"

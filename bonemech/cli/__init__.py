@@ -9,6 +9,11 @@ traceback with ``BONEMECH_DEBUG=1``). Warnings are printed by one formatter, one
 
 Output folders: a run replaces the previous run's files in its ``--out`` as a set (see
 :mod:`bonemech.io.outputs`); ``run.json``, written last, describes the run.
+
+Every subcommand is registered here: the core ones in this module, the studies' in
+:mod:`bonemech.cli.studies` (the study modules neither parse arguments nor print). Building the
+parser imports no computation: the handlers import what they call, and the choices that come
+from a registry (the force bound modes) are read when argparse needs them.
 """
 
 from __future__ import annotations
@@ -26,7 +31,19 @@ def _early(signum, frame):  # pragma: no cover - timing dependent
     _EARLY_SIGNALS.append(signum)
 
 
-_AS_PROGRAM = __name__ == "__main__" or bool(sys.argv and sys.argv[0].rsplit("/", 1)[-1] in ("bonemech", "bonemech.exe"))
+def _run_as_program() -> bool:
+    """True when this process is the ``bonemech`` program: the console script, or
+    ``python -m bonemech`` / ``python -m bonemech.cli`` (while the package imports, ``sys.argv[0]``
+    is still ``-m``; ``sys.orig_argv`` holds the module's name)."""
+    if not sys.argv:
+        return False
+    if sys.argv[0].rsplit("/", 1)[-1] in ("bonemech", "bonemech.exe"):
+        return True
+    orig = list(getattr(sys, "orig_argv", ()))
+    return sys.argv[0] == "-m" and any(a == "-m" and b in ("bonemech", "bonemech.cli") for a, b in zip(orig, orig[1:]))
+
+
+_AS_PROGRAM = _run_as_program()
 if _AS_PROGRAM:
     try:
         signal.signal(signal.SIGINT, _early)
@@ -366,6 +383,40 @@ class _Unique(argparse.Action):
         setattr(namespace, self.dest, list(values))
 
 
+class _BoundModes:
+    """The force bound modes of :data:`bonemech.muscle.bounds.MODES` (sorted, less ``exclude``)
+    as argparse choices, read when argparse first needs them (a value to check, help to
+    show): building the parser imports no muscle module, and a new mode needs no edit here."""
+
+    def __init__(self, exclude=()):
+        self._exclude = set(exclude)
+        self._names = None
+
+    def _modes(self) -> list[str]:
+        if self._names is None:
+            from bonemech.muscle.bounds import MODES
+
+            self._names = sorted(set(MODES) - self._exclude)
+        return self._names
+
+    def __iter__(self):
+        return iter(self._modes())
+
+    def __contains__(self, value) -> bool:
+        return value in self._modes()
+
+    def __len__(self) -> int:
+        return len(self._modes())
+
+
+def _bounds_option(p, exclude=(), **kw):
+    """``--bounds MODE`` (default rigid_flv) with the modes as choices, set after
+    ``add_argument`` (which formats the choices of an option without a metavar)."""
+    action = p.add_argument("--bounds", default="rigid_flv", **kw)
+    action.choices = _BoundModes(exclude)
+    return action
+
+
 def _lists(p):
     """Common options of the subcommands that read a trial."""
     p.add_argument("--dedupe-time", action="store_true",
@@ -399,8 +450,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    from bonemech.muscle.bounds import MODES
-
     r = sub.add_parser("run", help="the main job on a walking trial (default: the bundled gait2392 walk)")
     r.add_argument("model", nargs="?", default=None, help=".osim model (default: bundled gait2392 subject01)")
     r.add_argument("coordinates", nargs="?", default=None, help="coordinates .mot/.sto")
@@ -408,7 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--actuators", nargs="+", default=None, metavar="XML", action=_Unique,
                    help="reserve/residual actuator ForceSet files")
     r.add_argument("--bones", nargs="+", default=["femur_r", "tibia_r"], metavar="BODY", action=_Unique)
-    r.add_argument("--bounds", default="rigid_flv", choices=sorted(MODES), help="force bound mode")
+    _bounds_option(r, help="force bound mode")
     r.add_argument("--top", type=int, default=15, help="muscles to list (default 15)")
     r.add_argument("--out", default="bonemech_results", help="output folder (default: bonemech_results)")
     _lists(r)
@@ -436,8 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     mu = sub.add_parser("muscles", help="muscle force bounds and fibre diagnostics over a trial")
     mu.add_argument("model")
     mu.add_argument("coordinates")
-    mu.add_argument("--bounds", default="rigid_flv", choices=sorted(set(MODES) - {"reachable"}),
-                    help="force bound mode")
+    _bounds_option(mu, exclude=("reachable",), help="force bound mode")
     mu.add_argument("--include-passive", action="store_true", help="rigid_flv: add the passive fibre force")
     mu.add_argument("--lowpass", type=float, default=None, metavar="HZ")
     mu.add_argument("--out", default="muscles_results")
@@ -454,7 +502,7 @@ def build_parser() -> argparse.ArgumentParser:
     so.add_argument("--cost", nargs="+", default=None, action=_Unique,
                     help="cost terms, e.g. activation:p=2 reserves (default: OpenSim's)")
     so.add_argument("--activation-exponent", type=float, default=2.0)
-    so.add_argument("--bounds", default="rigid_flv", choices=sorted(MODES))
+    _bounds_option(so)
     so.add_argument("--solver", default="auto", help="auto, newton, cvxpy, linprog or a qpsolvers name")
     so.add_argument("--lowpass", type=float, default=None, metavar="HZ")
     so.add_argument("--bones", nargs="+", default=None, metavar="BODY", action=_Unique,
@@ -549,18 +597,9 @@ def build_parser() -> argparse.ArgumentParser:
     _lists(ba)
     ba.set_defaults(func=cmd_batch)
 
-    # study subcommands live with their study (each module defines register_cli(subparsers))
-    import importlib
+    from bonemech.cli.studies import add_study_commands
 
-    for modname in ("bonemech.studies.collapse", "bonemech.studies.standing", "bonemech.studies.criteria",
-                    "bonemech.studies.passive", "bonemech.studies.montecarlo"):
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name != modname:
-                raise
-            continue
-        mod.register_cli(sub)
+    add_study_commands(sub)
     return p
 
 
@@ -691,6 +730,3 @@ def _interrupted_exit(exc) -> int:
         os._exit(EXIT_INTERRUPTED)
     return EXIT_INTERRUPTED
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
