@@ -140,9 +140,9 @@ def test_interrupting_a_fresh_run_leaves_no_incomplete_file(g10, tmp_path, sig):
 
 def test_interrupt_during_the_solve_keeps_the_frames_solved_so_far(g10, tmp_path, monkeypatch, capsys):
     """Interrupted runs keep what is complete, and say so."""
-    import bonemech.qp.solve as solve
+    import bonemech.qp.solvers as solvers  # the registry's qpsolvers entries solve each frame through it
 
-    real = solve.solve_standard_qp
+    real = solvers.solve_standard_frame
     calls = {"n": 0}
 
     def stop_at_40(*a, **k):
@@ -151,7 +151,7 @@ def test_interrupt_during_the_solve_keeps_the_frames_solved_so_far(g10, tmp_path
             raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(solve, "solve_standard_qp", stop_at_40)
+    monkeypatch.setattr(solvers, "solve_standard_frame", stop_at_40)
     out = tmp_path / "so"
     rc = main(_so(g10, out, "--solver", "daqp"))
     err = capsys.readouterr().err
