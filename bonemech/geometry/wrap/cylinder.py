@@ -84,7 +84,6 @@ def _spiral(p1, p2, r1, r2, long_wrap, radius, single_wrap):
     h1 = np.sqrt((a1 - px) ** 2 + (b1 - py) ** 2)  # horizontal |r1 - p1|
     h2 = np.sqrt((a2 - qx) ** 2 + (b2 - qy) ** 2)
     n_prev = np.full(todo.size, -1.0)
-    act = np.ones(todo.size, dtype=bool)
     ln = length[todo]
     rt2 = rtt * rtt
     # per row, fixed while the number of samples is: t, 1 - t, |w - r|_xy and, for the
@@ -93,12 +92,17 @@ def _spiral(p1, p2, r1, r2, long_wrap, radius, single_wrap):
     t, u = np.zeros(todo.size), np.zeros(todo.size)
     hw1, hw2 = np.zeros(todo.size), np.zeros(todo.size)
     A1, B1, A2, B2 = (np.zeros(todo.size) for _ in range(4))
+    # The rows iterate independently: those still moving are packed together (``at``:
+    # their places among ``todo``) whenever a quarter of them have stopped, and the
+    # stopped ones keep the z values and length they stopped with.
+    at = np.arange(todo.size)
+    z_out, w_out, l_out = za, zb, ln  # the full arrays; za, zb, ln become the packed ones
+    za, zb, ln = za.copy(), zb.copy(), ln.copy()
+    rows = [n_prev, t, u, hw1, hw2, A1, B1, A2, B2, a1, b1, a2, b2, ang, px, py, qx, qy, pz, qz, h1, h2, rt2]
     for _ in range(MAX_ITERATIONS):
         nseg = np.floor(ln / SEGMENT)
-        act &= nseg >= 2
-        if not act.any():
-            break
-        c = np.flatnonzero(act & (nseg != n_prev))
+        go = nseg >= 2
+        c = np.flatnonzero(go & (nseg != n_prev))
         if c.size:  # the samples at t = 1/n and 1 - 1/n, where n changed: their horizontal parts
             n_prev[c] = nseg[c]
             tc = 1.0 / nseg[c]
@@ -122,15 +126,28 @@ def _spiral(p1, p2, r1, r2, long_wrap, radius, single_wrap):
         axial = zb - za
         # r1 against the sample at t
         bz = t * axial
-        d1 = act & (np.abs(np.arctan2(h1, za - pz) - np.arctan2(hw1, bz)) > TANGENCY_THRESHOLD)
-        za = np.where(d1, A1 + B1 * (za + bz) - 0.5 * za, za)
+        d1 = go & (np.abs(np.arctan2(h1, za - pz) - np.arctan2(hw1, bz)) > TANGENCY_THRESHOLD)
+        np.copyto(za, A1 + B1 * (za + bz) - 0.5 * za, where=d1)
         # r2 against the sample at 1 - t, taken with the r1 just moved
         wz = za + u * axial
-        d2 = act & (np.abs(np.arctan2(h2, zb - qz) - np.arctan2(hw2, wz - zb)) > TANGENCY_THRESHOLD)
-        zb = np.where(d2, A2 + B2 * wz - 0.5 * zb, zb)
-        act &= d1 | d2
+        d2 = go & (np.abs(np.arctan2(h2, zb - qz) - np.arctan2(hw2, wz - zb)) > TANGENCY_THRESHOLD)
+        np.copyto(zb, A2 + B2 * wz - 0.5 * zb, where=d2)
         dz = zb - za
         ln = np.sqrt(rt2 + dz * dz)  # unchanged where nothing moved
+        moving = d1 | d2
+        n_moving = np.count_nonzero(moving)
+        if n_moving < 0.75 * at.size:
+            z_out[at], w_out[at], l_out[at] = za, zb, ln
+            if n_moving == 0:
+                break
+            keep = np.flatnonzero(moving)
+            at, za, zb, ln = at[keep], za[keep], zb[keep], ln[keep]
+            rows = [a[keep] for a in rows]
+            (n_prev, t, u, hw1, hw2, A1, B1, A2, B2, a1, b1, a2, b2, ang, px, py, qx, qy, pz, qz, h1, h2,
+             rt2) = rows
+    else:
+        z_out[at], w_out[at], l_out[at] = za, zb, ln
+    za, zb, ln = z_out, w_out, l_out
     z1[todo], z2[todo] = za, zb
     length[todo] = ln
     return length, r1, r2
