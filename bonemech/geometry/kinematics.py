@@ -102,6 +102,28 @@ def check_coordinates(model: Model, q: np.ndarray, name: str = "q") -> np.ndarra
     return q
 
 
+def _joint_plan(model: Model) -> list:
+    """Per joint, its transform axes as ``(axis, constant)``: ``constant`` is the value
+    (rad or m) of an axis without a coordinate, None for one driven by a coordinate;
+    axes whose constant value is zero (identity rotations, null translations) are left
+    out. Built on first use, then cached."""
+    cache = model.extras.setdefault("_cache", {})
+    if "joint_plan" not in cache:
+        plan = []
+        for jt in model.joints:
+            axes = []
+            for ax in jt.axes:
+                if ax.coordinate >= 0:
+                    axes.append((ax, None))
+                    continue
+                c = float(np.asarray(ax.function(np.zeros(1)), dtype=float).reshape(-1)[0])
+                if c != 0.0:
+                    axes.append((ax, c))
+            plan.append(tuple(axes))
+        cache["joint_plan"] = plan
+    return cache["joint_plan"]
+
+
 def forward_kinematics(model: Model, q: np.ndarray, *, twists: bool = True) -> Kinematics:
     """Body poses (and per-coordinate twists) for every frame.
 
@@ -125,36 +147,41 @@ def forward_kinematics(model: Model, q: np.ndarray, *, twists: bool = True) -> K
     p[:, 0] = 0.0
     omega = np.zeros((F, C, 3)) if twists else None
     vel = np.zeros((F, C, 3)) if twists else None
-    for jt in model.joints:
+    for jt, axes in zip(model.joints, _joint_plan(model)):
         Rpb = R[:, jt.parent]
         ppb = p[:, jt.parent]
         RGF = Rpb @ jt.parent_R
         pGF = ppb + Rpb @ jt.parent_p
-        RFM = np.broadcast_to(np.eye(3), (F, 3, 3))
-        pFM = np.zeros((F, 3))
+        RFM = None  # identity until the first rotation
+        pFM = None  # zero until the first translation
         w_local = {}
         v_local = {}
         if jt.mobilizer is not None:
             RFM, pFM, Wm, Vm = jt.mobilizer(q[:, list(jt.coordinates)])
             for i, k in enumerate(jt.coordinates):
                 w_local[k], v_local[k] = Wm[:, i], Vm[:, i]
-        for ax in jt.axes:
-            x = q[:, ax.coordinate] if ax.coordinate >= 0 else np.zeros(F)
-            val = np.broadcast_to(np.asarray(ax.function(x), dtype=float), (F,))
+        for ax, const in axes:
+            if const is None:
+                x = q[:, ax.coordinate]
+                val = np.broadcast_to(np.asarray(ax.function(x), dtype=float), (F,))
+            else:  # an axis without a coordinate: its value is the same at every frame
+                val = np.broadcast_to(const, (F,))
             if ax.kind == "rotation":
                 if twists and ax.coordinate >= 0:
                     d = np.broadcast_to(np.asarray(ax.function(x, 1), dtype=float), (F,))
                     # axis of this rotation, expressed in F (body-fixed sequence)
-                    a_F = RFM @ ax.axis
+                    a_F = ax.axis if RFM is None else RFM @ ax.axis
                     w_local[ax.coordinate] = w_local.get(ax.coordinate, 0.0) + d[:, None] * a_F
-                RFM = RFM @ axis_rotation(ax.axis, val)
+                rot = axis_rotation(ax.axis, val)
+                RFM = rot if RFM is None else RFM @ rot
             else:
-                pFM = pFM + val[:, None] * ax.axis
+                step = val[:, None] * ax.axis
+                pFM = step if pFM is None else pFM + step
                 if twists and ax.coordinate >= 0:
                     d = np.broadcast_to(np.asarray(ax.function(x, 1), dtype=float), (F,))
                     v_local[ax.coordinate] = v_local.get(ax.coordinate, 0.0) + d[:, None] * ax.axis
-        RGM = RGF @ RFM
-        pGM = pGF + np.einsum("fij,fj->fi", RGF, pFM)
+        RGM = RGF if RFM is None else RGF @ RFM
+        pGM = pGF if pFM is None else pGF + np.einsum("fij,fj->fi", RGF, pFM)
         RGC = RGM @ jt.child_R.T
         pGC = pGM - RGC @ jt.child_p
         R[:, jt.child] = RGC

@@ -66,6 +66,10 @@ class PathTable:
     trip_sign: np.ndarray  # (T,) +1 / -1: the coordinate moves only the end / only the start
     trip_coord: np.ndarray  # (T,) coordinate index
     trip_flat: np.ndarray  # (T,) muscle * n_coordinates + coordinate
+    wrapped: np.ndarray  # (M,) bool: the muscle has PathWraps (its path is computed in geometry.wrap)
+    plain_terms: tuple  # (terms (T',), first (U,), flat (U,)): the dL/dq terms of the muscles without
+    #                     PathWraps, where each (muscle, coordinate) group starts and its flat index
+    body_points: tuple  # ((body, its points, which of those are moving), ...)
 
 
 def path_table(model: Model) -> PathTable:
@@ -131,13 +135,27 @@ def path_table(model: Model) -> PathTable:
                 break
             j -= 1
     order = np.argsort(np.array(tf, dtype=int), kind="stable")
+    trip_pair = np.array(tp, dtype=int)[order]
+    trip_flat = np.array(tf, dtype=int)[order]
+    wrapped = np.array([bool(mu.wraps) for mu in model.muscles], dtype=bool)
+    pair_point = np.array(pp, dtype=int)
+    plain = np.flatnonzero(~wrapped[muscle[pair_point[trip_pair]]]) if trip_pair.size else np.zeros(0, int)
+    pf = trip_flat[plain]
+    first = np.flatnonzero(np.r_[True, pf[1:] != pf[:-1]]) if pf.size else np.zeros(0, int)
+    is_moving = np.zeros(body.size, dtype=bool)
+    is_moving[list(moving)] = True
+    body_points = tuple((int(b), np.flatnonzero(body == b), np.flatnonzero(is_moving[body == b]))
+                        for b in np.unique(body))
     table = PathTable(
-        pair_point=np.array(pp, dtype=int),
+        pair_point=pair_point,
         pair_prev=np.array(pj, dtype=int),
-        trip_pair=np.array(tp, dtype=int)[order],
+        trip_pair=trip_pair,
         trip_sign=np.array(ts, dtype=float)[order],
         trip_coord=np.array(tc, dtype=int)[order],
-        trip_flat=np.array(tf, dtype=int)[order],
+        trip_flat=trip_flat,
+        wrapped=wrapped,
+        plain_terms=(plain, first, pf[first]),
+        body_points=body_points,
         body=body,
         muscle=muscle,
         start=np.array(start, dtype=int),
@@ -170,13 +188,14 @@ class PathPoints:
     seglen: np.ndarray
 
 
-def _moving_local(model: Model, table: PathTable, q: np.ndarray, deriv: int = 0) -> dict[int, np.ndarray]:
+def _moving_local(model: Model, table: PathTable, q: np.ndarray, deriv: int = 0,
+                  points=None) -> dict[int, np.ndarray]:
     """Local positions (deriv=0) or per-axis derivatives of moving points.
 
     As OpenSim 4 (MovingPathPoint::getLocation), the location takes the coordinate clamped
     to its range; the derivative (getdPointdQ, getVelocity) takes it unclamped."""
     out = {}
-    for i in table.moving:
+    for i in table.moving if points is None else points:
         m = table.muscle[i]
         pt = model.muscles[m].points[i - table.start[m]]
         cols = []
@@ -201,15 +220,17 @@ def path_points(model: Model, kin: Kinematics) -> PathPoints:
     q = kin.q
     F = q.shape[0]
     P = table.body.size
-    local = np.broadcast_to(table.local, (F, P, 3))
-    if table.moving:
-        local = local.copy()
-        for i, loc in _moving_local(model, table, q).items():
-            local[:, i] = loc
     pos = np.empty((F, P, 3))
-    for b in np.unique(table.body):  # one batched matmul per body, not per point
-        sel = np.flatnonzero(table.body == b)
-        pos[:, sel] = local[:, sel] @ np.transpose(kin.R[:, b], (0, 2, 1)) + kin.p[:, b][:, None, :]
+    Rt = np.transpose(kin.R, (0, 1, 3, 2))
+    moving = _moving_local(model, table, q) if table.moving else {}
+    for b, sel, mov in table.body_points:  # one batched matmul per body, not per point
+        if mov.size:  # a body with moving points: their local positions change with the frame
+            local = np.broadcast_to(table.local[sel], (F, sel.size, 3)).copy()
+            for j in mov:
+                local[:, j] = moving[int(sel[j])]
+        else:
+            local = table.local[sel]
+        pos[:, sel] = local @ Rt[:, b] + kin.p[:, b][:, None, :]
     active = np.ones((F, P), dtype=bool)
     if table.conditional.any():
         ci = np.flatnonzero(table.conditional)
@@ -262,31 +283,39 @@ def _muscle_sum(table: PathTable, per_point: np.ndarray) -> np.ndarray:
     return cs[:, table.start[1:]] - cs[:, table.start[:-1]]
 
 
-def partial_moment_arms(model: Model, kin: Kinematics, pts: PathPoints) -> np.ndarray:
-    """-dL/dq_k (F, M, C) with every coordinate treated as independent."""
+def partial_moment_arms(model: Model, kin: Kinematics, pts: PathPoints, *, wrapped: bool = True) -> np.ndarray:
+    """-dL/dq_k (F, M, C) of the straight paths through the active points, with every
+    coordinate treated as independent. ``wrapped=False`` leaves zeros for the
+    muscles with PathWraps (whose moment arms come from
+    :func:`bonemech.geometry.wrap.path.wrapped_moment_arms`) instead of computing them."""
     table = path_table(model)
     F = kin.q.shape[0]
     M = model.n_muscles
     C = model.n_coordinates
-    A = model.coordinate_affects_body.astype(float)  # (C, B)
     out = np.zeros((F, M * C))
-    if table.trip_pair.size:
+    if wrapped:
+        terms = np.arange(table.trip_pair.size)
+        flat = table.trip_flat
+        first = np.flatnonzero(np.r_[True, flat[1:] != flat[:-1]]) if flat.size else terms
+        cols = flat[first]
+    else:
+        terms, first, cols = table.plain_terms
+    if terms.size:
         ii = table.pair_point
         # which possible segment is the actual one at each frame
         mask = (pts.prev[:, ii] == table.pair_prev[None, :]).astype(float)  # (F, Pp)
         u = pts.unit[:, ii]  # (F, Pp, 3)
         c2 = np.cross(pts.position[:, ii], u)
-        tp, tc = table.trip_pair, table.trip_coord
+        tp, tc = table.trip_pair[terms], table.trip_coord[terms]
         # d(seg length)/dq_k = sign * (u . v_k + (P x u) . w_k) for the terms that can be non-zero
         val = np.einsum("ftd,ftd->ft", u[:, tp], kin.vel[:, tc]) + np.einsum("ftd,ftd->ft", c2[:, tp], kin.omega[:, tc])
-        val *= mask[:, tp] * table.trip_sign
-        flat = table.trip_flat
-        first = np.flatnonzero(np.r_[True, flat[1:] != flat[:-1]])
+        val *= mask[:, tp] * table.trip_sign[terms]
         summed = np.add.reduceat(np.ascontiguousarray(val.T), first, axis=0)  # (U, F)
-        out[:, flat[first]] = -summed.T
+        out[:, cols] = -summed.T
     out = out.reshape(F, M, C)
-    if table.moving:
-        dloc = _moving_local(model, table, kin.q, deriv=1)
+    moving = [i for i in table.moving if wrapped or not table.wrapped[table.muscle[i]]]
+    if moving:
+        dloc = _moving_local(model, table, kin.q, deriv=1, points=moving)
         for i, dl in dloc.items():
             m = table.muscle[i]
             pt = model.muscles[m].points[i - table.start[m]]
@@ -363,7 +392,7 @@ def muscle_geometry(
     speed = None
     r_total = None
     if need_partials:
-        r_part = partial_moment_arms(model, kin, pts)
+        r_part = partial_moment_arms(model, kin, pts, wrapped=wp is None)
         if wp is not None:
             r_part[:, wp.muscles] = wrapped_moment_arms(model, kin, wp, pairs)
         if qdot is not None:

@@ -396,6 +396,42 @@ class _Previous:
         self.a[f, g] = v
 
 
+class _Memo:
+    """Kernel results by segment: (frame, PathWrap, end elements) and the two end points
+    in the wrap frame (which must be equal bit for bit for a result to be taken again).
+    Valid only for kernels that do not read the previous wrap: their result is a
+    function of these alone."""
+
+    def __init__(self, F, G, E):
+        self._dims = (G, E)
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.x = np.zeros((0, 6))
+        self.out = None
+
+    def key(self, f, g, e1, e2):
+        G, E = self._dims
+        return ((f.astype(np.int64) * G + g) * E + e1) * E + e2
+
+    def find(self, key, x):
+        """(found (n,) bool, index (n,) into the stored results)."""
+        if self.keys.size == 0:
+            return np.zeros(key.size, dtype=bool), np.zeros(key.size, dtype=int)
+        at = np.minimum(np.searchsorted(self.keys, key), self.keys.size - 1)
+        found = (self.keys[at] == key) & np.all(self.x[at] == x, axis=1)
+        return found, at
+
+    def add(self, key, x, out):
+        """Store (replacing the results stored for the same segments)."""
+        if self.out is not None:
+            old = ~np.isin(self.keys, key)
+            key = np.concatenate([self.keys[old], key])
+            x = np.concatenate([self.x[old], x])
+            out = tuple(np.concatenate([a[old], b]) for a, b in zip(self.out, out))
+        order = np.argsort(key, kind="stable")
+        self.keys, self.x = key[order], x[order]
+        self.out = tuple(np.array(a)[order] for a in out)
+
+
 def _kernel_call(wt, objects, table, kind, gg, p1, p2, prev, single):
     """Run the kernel of ``kind`` on rows with PathWraps ``gg`` (grouped by object when not batched)."""
     kern = table[kind]
@@ -469,8 +505,12 @@ def apply_wraps(model: Model, kin, pts, kernels: dict | None = None, *, opensim_
     used = {wt.obj_kind[o] for o in wt.pw_object if wt.obj_active[o]}
     if any(getattr(ktable[k], "uses_previous", True) is not False for k in used):
         prev = _Previous(F, G)
+        memo = None
     else:
         prev = _NoPrevious()
+        # a later pass often gives a PathWrap a segment it already wrapped (the other
+        # PathWraps did not move its ends): the kernel's result is then taken again
+        memo = _Memo(F, G, P + 2 * G) if int(wt.n_wraps.max(initial=0)) > 1 else None
 
     Rn = F * Mw
     fr = np.repeat(np.arange(F), Mw)
@@ -530,7 +570,7 @@ def apply_wraps(model: Model, kin, pts, kernels: dict | None = None, *, opensim_
             start = np.argmax(sub == smp[:, None], axis=1)
             end = np.argmax(sub == emp[:, None], axis=1)
             _wrap_one(wt, objects, ktable, kk, w, rr, g, start, end, path, plen, fr, epos, gpos, cached, stale,
-                      RG, pG, RB, pB, prev, slot_local, slot_len, result, single)
+                      RG, pG, RB, pB, prev, slot_local, slot_len, result, single, memo)
         # end of a pass: the convergence test of the paths with several wraps
         lr = np.flatnonzero(live & ~done & (W_row > 1))
         if lr.size:
@@ -564,8 +604,11 @@ def _to_ground(R, p, x):
 
 
 def _wrap_one(wt, objects, ktable, kk, w, rr, g, start, end, path, plen, fr, epos, gpos, cached, stale,
-              RG, pG, RB, pB, prev, slot_local, slot_len, result, single):
-    """One PathWrap over its candidate segments for path rows ``rr`` (OpenSim's loop over pt1)."""
+              RG, pG, RB, pB, prev, slot_local, slot_len, result, single, memo=None):
+    """One PathWrap over its candidate segments for path rows ``rr`` (OpenSim's loop over pt1).
+
+    ``memo``: a :class:`_Memo` of the kernel results of earlier passes (kernels that do
+    not read the previous wrap only), or None."""
     P = wt.n_points
     n = rr.size
     obj = wt.pw_object[g]
@@ -597,18 +640,42 @@ def _wrap_one(wt, objects, ktable, kk, w, rr, g, start, end, path, plen, fr, epo
         x2 = np.einsum("nji,nj->ni", R, epos[f, e2] - p)
         pv = prev.get(f, gs)
         ks = kinds[s]
-        if ks.min() == ks.max():
-            res = _kernel_call(wt, objects, ktable, wt.kind_names[ks[0]], gs, x1, x2, pv, single[rr[s]])
-            out = (res.code, res.flag, res.r1, res.r2, res.length, res.c1, res.sv)
-        else:
-            out = (np.zeros(s.size, dtype=int), np.zeros(s.size, dtype=bool), np.full((s.size, 3), np.nan),
-                   np.full((s.size, 3), np.nan), np.zeros(s.size), np.zeros((s.size, 3)), np.zeros((s.size, 3)))
-            for kc in np.unique(ks):
-                t = np.flatnonzero(ks == kc)
-                res = _kernel_call(wt, objects, ktable, wt.kind_names[kc], gs[t], x1[t], x2[t],
+
+        def kernels(t):
+            """The kernels' results on rows s[t]."""
+            kt = ks[t]
+            if kt.min() == kt.max():
+                res = _kernel_call(wt, objects, ktable, wt.kind_names[kt[0]], gs[t], x1[t], x2[t],
                                    None if pv is None else pv.take(t), single[rr[s[t]]])
+                return (res.code, res.flag, res.r1, res.r2, res.length, res.c1, res.sv)
+            out = (np.zeros(t.size, dtype=int), np.zeros(t.size, dtype=bool), np.full((t.size, 3), np.nan),
+                   np.full((t.size, 3), np.nan), np.zeros(t.size), np.zeros((t.size, 3)), np.zeros((t.size, 3)))
+            for kc in np.unique(kt):
+                u = np.flatnonzero(kt == kc)
+                res = _kernel_call(wt, objects, ktable, wt.kind_names[kc], gs[t[u]], x1[t[u]], x2[t[u]],
+                                   None if pv is None else pv.take(t[u]), single[rr[s[t[u]]]])
                 for a, v in zip(out, (res.code, res.flag, res.r1, res.r2, res.length, res.c1, res.sv)):
-                    a[t] = v
+                    a[u] = v
+            return out
+
+        if memo is None:
+            out = kernels(np.arange(s.size))
+        else:
+            key = memo.key(f, gs, e1, e2)
+            x = np.concatenate([x1, x2], axis=1)
+            found, at = memo.find(key, x)
+            miss = np.flatnonzero(~found)
+            if miss.size == s.size:
+                out = kernels(miss)
+            else:
+                out = tuple(a[at] for a in memo.out)
+                if miss.size:
+                    for a, v in zip(out, kernels(miss)):
+                        a[miss] = v
+            # only the paths with several PathWraps run the same segment again in a later pass
+            new = miss[~single[rr[s[miss]]]]
+            if new.size:
+                memo.add(key[new], x[new], tuple(a[new] for a in out))
         return (f, gs, os_, R, p) + out
 
     # Kernels that never read the previous wrap see the same input whatever the
