@@ -319,6 +319,22 @@ def _check_knots(cls: str, x, y, min_points: int) -> tuple[np.ndarray, np.ndarra
 def _bisect_simm(knots: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Interval index k with knots[k] <= x <= knots[k+1], as SimmSpline finds it.
 
+    Strictly between two knots the interval is unique and a sorted search finds it;
+    only an argument equal to an interior knot, where OpenSim's bisection may stop on
+    either side, goes through that bisection (:func:`_bisect_simm_loop`). ``x`` must
+    lie in [knots[0], knots[-1]].
+    """
+    n = knots.size
+    k = np.clip(np.searchsorted(knots, x, side="right") - 1, 0, n - 2)
+    tie = (x == knots[k]) & (k > 0)
+    if tie.any():
+        k[tie] = _bisect_simm_loop(knots, x[tie])
+    return k
+
+
+def _bisect_simm_loop(knots: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Interval index k with knots[k] <= x <= knots[k+1], by SimmSpline's bisection.
+
     OpenSim's SimmSpline::calcValue bisects with ``k = (i + j) // 2`` from
     ``i = 0, j = n`` and stops at the first interval that contains ``x``
     (closed on both ends). At an interior knot that may be the interval on

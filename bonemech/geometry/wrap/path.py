@@ -398,38 +398,40 @@ class _Previous:
 
 class _Memo:
     """Kernel results by segment: (frame, PathWrap, end elements) and the two end points
-    in the wrap frame (which must be equal bit for bit for a result to be taken again).
+    in the wrap frame, which must be equal bit for bit for a result to be taken again.
     Valid only for kernels that do not read the previous wrap: their result is a
-    function of these alone."""
+    function of the PathWrap and these points alone (so any stored match is valid, and
+    nothing stored needs replacing)."""
 
     def __init__(self, F, G, E):
         self._dims = (G, E)
-        self.keys = np.zeros(0, dtype=np.int64)
-        self.x = np.zeros((0, 6))
-        self.out = None
+        self.chunks = []  # (sorted keys, x, results) per call
 
     def key(self, f, g, e1, e2):
         G, E = self._dims
         return ((f.astype(np.int64) * G + g) * E + e1) * E + e2
 
-    def find(self, key, x):
-        """(found (n,) bool, index (n,) into the stored results)."""
-        if self.keys.size == 0:
-            return np.zeros(key.size, dtype=bool), np.zeros(key.size, dtype=int)
-        at = np.minimum(np.searchsorted(self.keys, key), self.keys.size - 1)
-        found = (self.keys[at] == key) & np.all(self.x[at] == x, axis=1)
-        return found, at
+    def lookup(self, key, x):
+        """(found (n,) bool, results of the found rows: a tuple of arrays over all n rows,
+        or None when nothing was found)."""
+        found = np.zeros(key.size, dtype=bool)
+        out = None
+        for keys, xs, res in reversed(self.chunks):
+            at = np.minimum(np.searchsorted(keys, key), keys.size - 1)
+            hit = ~found & (keys[at] == key) & np.all(xs[at] == x, axis=1)
+            if not hit.any():
+                continue
+            if out is None:
+                out = tuple(np.zeros((key.size,) + a.shape[1:], dtype=a.dtype) for a in res)
+            h = np.flatnonzero(hit)
+            for a, b in zip(out, res):
+                a[h] = b[at[h]]
+            found |= hit
+        return found, out
 
     def add(self, key, x, out):
-        """Store (replacing the results stored for the same segments)."""
-        if self.out is not None:
-            old = ~np.isin(self.keys, key)
-            key = np.concatenate([self.keys[old], key])
-            x = np.concatenate([self.x[old], x])
-            out = tuple(np.concatenate([a[old], b]) for a, b in zip(self.out, out))
         order = np.argsort(key, kind="stable")
-        self.keys, self.x = key[order], x[order]
-        self.out = tuple(np.array(a)[order] for a in out)
+        self.chunks.append((key[order], x[order], tuple(np.asarray(a)[order] for a in out)))
 
 
 def _kernel_call(wt, objects, table, kind, gg, p1, p2, prev, single):
@@ -663,15 +665,13 @@ def _wrap_one(wt, objects, ktable, kk, w, rr, g, start, end, path, plen, fr, epo
         else:
             key = memo.key(f, gs, e1, e2)
             x = np.concatenate([x1, x2], axis=1)
-            found, at = memo.find(key, x)
+            found, out = memo.lookup(key, x)
             miss = np.flatnonzero(~found)
-            if miss.size == s.size:
+            if out is None:
                 out = kernels(miss)
-            else:
-                out = tuple(a[at] for a in memo.out)
-                if miss.size:
-                    for a, v in zip(out, kernels(miss)):
-                        a[miss] = v
+            elif miss.size:
+                for a, v in zip(out, kernels(miss)):
+                    a[miss] = v
             # only the paths with several PathWraps run the same segment again in a later pass
             new = miss[~single[rr[s[miss]]]]
             if new.size:
