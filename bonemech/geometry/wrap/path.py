@@ -133,6 +133,7 @@ class WrapTable:
     obj_sign: np.ndarray  # (O,)
 
 
+
 def wrap_table(model: Model) -> WrapTable:
     """The model's :class:`WrapTable` (built on first use, then cached)."""
     cache = model.extras.setdefault("_cache", {})
@@ -818,7 +819,8 @@ def path_pairs(model: Model, wp: WrappedPaths) -> PathPairs:
     valid = (np.arange(J)[None, None, :] + 1) < wp.count[..., None]
     a = np.where(valid, e1, 0)
     b = np.where(valid, e2, 0)
-    d = _gather(wp.located, b) - _gather(wp.located, a)
+    X = _gather(wp.located, np.maximum(wp.path[..., : J + 1], 0))  # (F, Mw, J + 1, 3)
+    d = X[..., 1:, :] - X[..., :-1, :]
     dist = np.sqrt(np.einsum("fmjd,fmjd->fmj", d, d))
     ok = valid & (dist >= SIGNIFICANT_REAL)
     unit = np.where(ok[..., None], d / np.where(ok, dist, 1.0)[..., None], 0.0)
@@ -923,7 +925,10 @@ def wrapped_speeds(model: Model, kin, wp: WrappedPaths, qdot: np.ndarray, pairs:
         return out
     moving = np.zeros(wt.el_body.size, dtype=bool)
     moving[list(table.moving)] = True
-    stale = np.any(wp.located != wp.position, axis=-1)  # (F, E)
+    # only tangent points can be where OpenSim no longer locates them
+    stale = np.zeros(wp.position.shape[:2], dtype=bool)  # (F, E)
+    P = wt.n_points
+    stale[:, P:] = np.any(wp.located[:, P:] != wp.position[:, P:], axis=-1)
     a, b = pairs.first, pairs.second
     ff = np.arange(F)[:, None, None]
     use = pairs.valid & (pairs.cross_body | moving[a] | moving[b] | stale[ff, a] | stale[ff, b])
