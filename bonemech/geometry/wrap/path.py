@@ -133,7 +133,6 @@ class WrapTable:
     obj_sign: np.ndarray  # (O,)
 
 
-
 def wrap_table(model: Model) -> WrapTable:
     """The model's :class:`WrapTable` (built on first use, then cached)."""
     cache = model.extras.setdefault("_cache", {})
