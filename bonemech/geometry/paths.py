@@ -244,7 +244,15 @@ def path_points(model: Model, kin: Kinematics) -> PathPoints:
     own_start = table.start[table.muscle]
     prev = np.where(active & (prev >= own_start[None, :]), prev, -1)
     has = prev >= 0
-    d = pos - np.take_along_axis(pos, np.maximum(prev, 0)[..., None], axis=1)
+    # the previous active point is mostly the previous point: a shifted difference, and a
+    # gather only where a conditional point is skipped (or a muscle starts)
+    d = np.empty_like(pos)
+    d[:, 0] = 0.0
+    d[:, 1:] = pos[:, 1:] - pos[:, :-1]
+    other = prev != (np.arange(P) - 1)[None, :]
+    if other.any():
+        fo, io = np.nonzero(other)
+        d[fo, io] = pos[fo, io] - pos[fo, np.maximum(prev[fo, io], 0)]
     seglen = np.where(has, np.linalg.norm(d, axis=-1), 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = np.where(has[..., None] & (seglen[..., None] > 0), d / seglen[..., None], 0.0)
