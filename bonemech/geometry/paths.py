@@ -413,7 +413,13 @@ def muscle_geometry(
                 # r_part @ T; T is the identity outside the couplers' columns
                 cols = sorted({c.dependent for c in model.couplers} | {c.independent for c in model.couplers})
                 r_total = r_part.copy()
-                r_total[:, :, cols] = np.einsum("fmc,fci->fmi", r_part, T[:, :, cols])
+                for i in cols:
+                    # the coordinates that move with i (i itself, its dependents), in order
+                    ks = np.flatnonzero(np.any(T[:, :, i] != 0.0, axis=0))
+                    acc = np.zeros(r_part.shape[:2])
+                    for k in ks:
+                        acc = acc + r_part[:, :, k] * T[:, k, i][:, None]
+                    r_total[:, :, i] = acc
                 for c in model.couplers:
                     # along the constraint, as OpenSim reports it: dL/dq_dep = (dL/dq_ind) / (dq_dep/dq_ind)
                     slope = T[:, c.dependent, c.independent]
