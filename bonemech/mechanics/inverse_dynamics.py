@@ -130,12 +130,13 @@ def body_motion(model: Model, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray
     km = forward_kinematics(model, advance_coordinates(model, q, qdot, -_H))
     wdot = (kp.omega - km.omega) / (2 * _H)
     vdot = (kp.vel - km.vel) / (2 * _H)
-    A = model.coordinate_affects_body.astype(float)  # (C, B)
-    # spatial velocity/acceleration of each body about the ground origin
-    w = np.einsum("cb,fcd,fc->fbd", A, kin.omega, qdot)
-    v = np.einsum("cb,fcd,fc->fbd", A, kin.vel, qdot)
-    alpha = np.einsum("cb,fcd,fc->fbd", A, kin.omega, qddot) + np.einsum("cb,fcd,fc->fbd", A, wdot, qdot)
-    vo_dot = np.einsum("cb,fcd,fc->fbd", A, kin.vel, qddot) + np.einsum("cb,fcd,fc->fbd", A, vdot, qdot)
+    AT = model.coordinate_affects_body.astype(float).T  # (B, C)
+    # spatial velocity/acceleration of each body about the ground origin: the sums over the
+    # coordinates that move each body, as (B, C) @ (F, C, 3) products
+    w = AT @ (kin.omega * qdot[..., None])
+    v = AT @ (kin.vel * qdot[..., None])
+    alpha = AT @ (kin.omega * qddot[..., None]) + AT @ (wdot * qdot[..., None])
+    vo_dot = AT @ (kin.vel * qddot[..., None]) + AT @ (vdot * qdot[..., None])
     if opensim_defects:
         da, dv = function_based_bias_defect(model, kin, qdot)
         alpha = alpha + da
@@ -190,7 +191,7 @@ def inverse_dynamics(
     ext = external_body_loads(model, external_loads, time if time is not None else np.zeros(F), kin)
     mass = np.array([b.mass for b in model.bodies])  # (B,)
     Ic = np.array([b.inertia for b in model.bodies])  # (B, 3, 3)
-    IG = np.einsum("fbij,bjk,fblk->fbil", bm.R, Ic, bm.R)
+    IG = (bm.R @ Ic) @ np.swapaxes(bm.R, -1, -2)  # R I R^T
     lin = mass[None, :, None] * (bm.com_acc - g)
     Fb = lin - ext.force
     Iw = np.einsum("fbij,fbj->fbi", IG, bm.omega)
