@@ -307,3 +307,60 @@ def test_a_wrap_without_the_flag_is_not_inserted_and_opensim_defects_reach_kerne
     seen.clear()
     muscle_geometry(m, q, opensim_defects=False)
     assert seen and not any(seen)
+
+
+def test_kernel_results_taken_again_equal_a_fresh_computation(chain, monkeypatch):
+    """apply_wraps reuses a kernel's result when a later pass gives a PathWrap a segment it
+    already wrapped (same end points, bit for bit); without that memo the paths, lengths,
+    moment arms and speeds are the same, bit for bit (the chain model has paths with two
+    and three wraps, which take several passes)."""
+    from bonemech.geometry.wrap import path as wpath
+
+    m = chain
+    q = _chain_frames(m, 40, 11)
+    qd = np.random.default_rng(12).uniform(-2, 2, q.shape)
+    reused = []
+    real = wpath._Memo.lookup
+
+    def spy(self, key, x):
+        found, out = real(self, key, x)
+        reused.append(int(found.sum()))
+        return found, out
+
+    monkeypatch.setattr(wpath._Memo, "lookup", spy)
+    with_memo = muscle_geometry(m, q, qd)
+    assert sum(reused) > 0  # the memo was used on this sweep
+    monkeypatch.setattr(wpath, "_Memo", lambda *a: None)
+    fresh = muscle_geometry(m, q, qd)
+    for a, b in ((with_memo.length, fresh.length), (with_memo.moment_arms, fresh.moment_arms),
+                 (with_memo.speed, fresh.speed), (with_memo.wraps.path, fresh.wraps.path),
+                 (with_memo.wraps.located, fresh.wraps.located)):
+        assert np.array_equal(a, b, equal_nan=True)
+
+
+def test_packed_tangency_loop_equals_the_loop_over_all_rows():
+    """The cylinder's tangency tweaks pack out the rows that stopped moving; each row
+    alone (nothing to pack) gives the same z values and length, bit for bit."""
+    from bonemech.geometry.wrap.cylinder import _spiral
+
+    rng = np.random.default_rng(3)
+    n = 60
+    R = np.full(n, 0.04)
+    ang = rng.uniform(0.3, 2.5, n)
+    a0 = rng.uniform(0, 2 * np.pi, n)
+    r1 = np.stack([R * np.cos(a0), R * np.sin(a0), rng.uniform(-0.05, 0.05, n)], axis=1)
+    r2 = np.stack([R * np.cos(a0 + ang), R * np.sin(a0 + ang), rng.uniform(-0.05, 0.05, n)], axis=1)
+    # end points off the surface along the tangents, lifted along the axis
+    t1 = np.stack([np.sin(a0), -np.cos(a0), np.zeros(n)], axis=1)
+    t2 = np.stack([-np.sin(a0 + ang), np.cos(a0 + ang), np.zeros(n)], axis=1)
+    p1 = r1 + rng.uniform(0.05, 0.2, n)[:, None] * t1 + np.c_[0, 0, 1] * rng.uniform(-0.1, 0.1, n)[:, None]
+    p2 = r2 + rng.uniform(0.05, 0.2, n)[:, None] * t2 + np.c_[0, 0, 1] * rng.uniform(-0.1, 0.1, n)[:, None]
+    long_wrap = rng.random(n) < 0.2
+    single = np.zeros(n, dtype=bool)
+    with np.errstate(all="ignore"):
+        L, s1, s2 = _spiral(p1, p2, r1, r2, long_wrap, R, single)
+        for i in range(n):
+            Li, a, b = _spiral(p1[i:i + 1], p2[i:i + 1], r1[i:i + 1], r2[i:i + 1], long_wrap[i:i + 1], R[i:i + 1],
+                               single[i:i + 1])
+            assert Li[0] == L[i] and np.array_equal(a[0], s1[i]) and np.array_equal(b[0], s2[i])
+    assert np.any(s1[:, 2] != r1[:, 2])  # the tweaks moved tangent points
