@@ -46,13 +46,19 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (F, 3, 3) about a fixed unit ``axis`` by ``angle`` (F,) (Rodrigues)."""
-    K = _skew(axis)
-    K2 = K @ K
+def axis_rotation(axis: np.ndarray, angle: np.ndarray, _K=None) -> np.ndarray:
+    """Rotation matrices (F, 3, 3) about a fixed unit ``axis`` by ``angle`` (F,) (Rodrigues).
+    ``_K``: ``(K, K @ K)`` of the axis, when already known."""
+    K, K2 = (_skew(axis), None) if _K is None else _K
+    if K2 is None:
+        K2 = K @ K
     s = np.sin(angle)[:, None, None]
     c = np.cos(angle)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * K2
+    return _EYE3 + s * K + (1.0 - c) * K2
+
+
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -103,8 +109,9 @@ def check_coordinates(model: Model, q: np.ndarray, name: str = "q") -> np.ndarra
 
 
 def _joint_plan(model: Model) -> list:
-    """Per joint, its transform axes as ``(axis, constant)``: ``constant`` is the value
-    (rad or m) of an axis without a coordinate, None for one driven by a coordinate;
+    """Per joint, its transform axes as ``(axis, constant, K)``: ``constant`` is the value
+    (rad or m) of an axis without a coordinate, None for one driven by a coordinate; ``K``
+    the skew matrix of a rotation's axis and its square (None for a translation);
     axes whose constant value is zero (identity rotations, null translations) are left
     out. Built on first use, then cached."""
     cache = model.extras.setdefault("_cache", {})
@@ -113,12 +120,14 @@ def _joint_plan(model: Model) -> list:
         for jt in model.joints:
             axes = []
             for ax in jt.axes:
+                K = _skew(ax.axis) if ax.kind == "rotation" else None
+                K = None if K is None else (K, K @ K)
                 if ax.coordinate >= 0:
-                    axes.append((ax, None))
+                    axes.append((ax, None, K))
                     continue
                 c = float(np.asarray(ax.function(np.zeros(1)), dtype=float).reshape(-1)[0])
                 if c != 0.0:
-                    axes.append((ax, c))
+                    axes.append((ax, c, K))
             plan.append(tuple(axes))
         cache["joint_plan"] = plan
     return cache["joint_plan"]
@@ -160,7 +169,7 @@ def forward_kinematics(model: Model, q: np.ndarray, *, twists: bool = True) -> K
             RFM, pFM, Wm, Vm = jt.mobilizer(q[:, list(jt.coordinates)])
             for i, k in enumerate(jt.coordinates):
                 w_local[k], v_local[k] = Wm[:, i], Vm[:, i]
-        for ax, const in axes:
+        for ax, const, K in axes:
             if const is None:
                 x = q[:, ax.coordinate]
                 val = np.broadcast_to(np.asarray(ax.function(x), dtype=float), (F,))
@@ -172,7 +181,7 @@ def forward_kinematics(model: Model, q: np.ndarray, *, twists: bool = True) -> K
                     # axis of this rotation, expressed in F (body-fixed sequence)
                     a_F = ax.axis if RFM is None else RFM @ ax.axis
                     w_local[ax.coordinate] = w_local.get(ax.coordinate, 0.0) + d[:, None] * a_F
-                rot = axis_rotation(ax.axis, val)
+                rot = axis_rotation(ax.axis, val, K)
                 RFM = rot if RFM is None else RFM @ rot
             else:
                 step = val[:, None] * ax.axis
