@@ -247,7 +247,7 @@ def path_points(model: Model, kin: Kinematics) -> PathPoints:
     # the previous active point is mostly the previous point: a shifted difference, and a
     # gather only where a conditional point is skipped (or a muscle starts)
     d = np.empty_like(pos)
-    d[:, 0] = 0.0
+    d[:, :1] = 0.0  # (no point at all in a model without muscles)
     d[:, 1:] = pos[:, 1:] - pos[:, :-1]
     other = prev != (np.arange(P) - 1)[None, :]
     if other.any():
