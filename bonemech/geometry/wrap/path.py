@@ -403,7 +403,7 @@ class _Memo:
     function of the PathWrap and these points alone (so any stored match is valid, and
     nothing stored needs replacing)."""
 
-    def __init__(self, F, G, E):
+    def __init__(self, G, E):
         self._dims = (G, E)
         self.chunks = []  # (sorted keys, x, results) per call
 
@@ -512,7 +512,7 @@ def apply_wraps(model: Model, kin, pts, kernels: dict | None = None, *, opensim_
         prev = _NoPrevious()
         # a later pass often gives a PathWrap a segment it already wrapped (the other
         # PathWraps did not move its ends): the kernel's result is then taken again
-        memo = _Memo(F, G, P + 2 * G) if int(wt.n_wraps.max(initial=0)) > 1 else None
+        memo = _Memo(G, P + 2 * G) if int(wt.n_wraps.max(initial=0)) > 1 else None
 
     Rn = F * Mw
     fr = np.repeat(np.arange(F), Mw)
