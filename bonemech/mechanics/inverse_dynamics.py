@@ -133,12 +133,13 @@ def body_motion(model: Model, q: np.ndarray, qdot: np.ndarray, qddot: np.ndarray
                                                     advance_coordinates(model, q, qdot, -_H)]))
     wdot = (kpm.omega[:F] - kpm.omega[F:]) / (2 * _H)
     vdot = (kpm.vel[:F] - kpm.vel[F:]) / (2 * _H)
-    A = model.coordinate_affects_body.astype(float)  # (C, B)
-    # spatial velocity/acceleration of each body about the ground origin
-    w = np.einsum("cb,fcd,fc->fbd", A, kin.omega, qdot)
-    v = np.einsum("cb,fcd,fc->fbd", A, kin.vel, qdot)
-    alpha = np.einsum("cb,fcd,fc->fbd", A, kin.omega, qddot) + np.einsum("cb,fcd,fc->fbd", A, wdot, qdot)
-    vo_dot = np.einsum("cb,fcd,fc->fbd", A, kin.vel, qddot) + np.einsum("cb,fcd,fc->fbd", A, vdot, qdot)
+    AT = model.coordinate_affects_body.astype(float).T  # (B, C)
+    # spatial velocity/acceleration of each body about the ground origin: the sums over the
+    # coordinates that move each body, as (B, C) @ (F, C, 3) products
+    w = AT @ (kin.omega * qdot[..., None])
+    v = AT @ (kin.vel * qdot[..., None])
+    alpha = AT @ (kin.omega * qddot[..., None]) + AT @ (wdot * qdot[..., None])
+    vo_dot = AT @ (kin.vel * qddot[..., None]) + AT @ (vdot * qdot[..., None])
     if opensim_defects:
         da, dv = function_based_bias_defect(model, kin, qdot)
         alpha = alpha + da
