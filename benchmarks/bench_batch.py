@@ -3,9 +3,12 @@
 Scaling (issue 16): twenty trials made from time windows of the bundled gait2392 walk (``--frames``
 frames each, default 75, so the twenty cover the whole 1.5 s recording; joint reactions on; ``--bones``
 adds femur_r/tibia_r section loads), the whole batch (``bm.batch``: reading the trials, starting the
-LocalCluster, every trial, the summary) timed with 1 and with 2 worker processes, ``--repeat`` times
-each (default 3, alternating); prints the median wall times and their ratio. Requirement: 2 workers
->= 1.6x faster than 1 worker on the 2-core machine.
+LocalCluster, every trial, the summary, closing the cluster) timed with 1 and with 2 worker processes,
+``--repeat`` times each (default 3, alternating). Every run is a fresh Python process (as a user's
+``bonemech batch`` is), so nothing a batch leaves behind (imported modules, Dask's fork server) makes
+the next one faster. Prints the median wall times of ``bm.batch`` and their ratio (the requirement:
+2 workers >= 1.6x faster than 1 worker on the 2-core machine), and the same for the whole process
+(interpreter start, ``import bonemech``, the batch, exit), which adds a cost common to both.
 
 Memory (issue 16): one worker process (a LocalCluster of 1 worker) runs ``--memory`` trials in
 sequence (default 200; 5-frame windows cycling over the walk, joint reactions on); after every trial
@@ -48,24 +51,48 @@ def _table(folder: Path, n: int, frames: int, bones: bool, cycle: int = 20) -> P
     return p
 
 
-def scaling(args, tmp: Path) -> None:
+def _one_batch(table: str, out: str, workers: int) -> None:
+    """A child process of :func:`scaling`: one timed batch; prints a JSON line."""
+    import json
+
     import bonemech as bm
+
+    t = time.perf_counter()
+    res = bm.batch(table, out=out, scheduler="local", n_workers=workers, joint_reactions=True, progress=False)
+    seconds = time.perf_counter() - t
+    assert res.exit_status == 0, res.summary[["trial", "status", "error"]]
+    print(json.dumps({"batch": seconds, "trials": float(res.summary["seconds"].sum())}), flush=True)
+
+
+def scaling(args, tmp: Path) -> None:
+    import json
+    import subprocess
+    import sys
 
     table = _table(tmp, 20, args.frames, args.bones)
     times = {1: [], 2: []}
+    whole = {1: [], 2: []}
     for r in range(args.repeat):
         for w in (1, 2):
             out = tmp / f"scaling_{w}_{r}"
             t = time.perf_counter()
-            res = bm.batch(table, out=out, scheduler="local", n_workers=w, joint_reactions=True, progress=False)
-            times[w].append(time.perf_counter() - t)
-            assert res.exit_status == 0, res.summary[["trial", "status", "error"]]
-            print(f"  run {r + 1}, {w} worker(s): {times[w][-1]:.1f} s (sum of trial times "
-                  f"{res.summary['seconds'].sum():.1f} s)", flush=True)
+            p = subprocess.run([sys.executable, __file__, "--one-batch", str(w), str(table), str(out)],
+                               capture_output=True, text=True)
+            whole[w].append(time.perf_counter() - t)
+            if p.returncode != 0:
+                raise SystemExit(f"the batch with {w} worker(s) failed:\n{p.stderr[-3000:]}")
+            got = json.loads(p.stdout.strip().splitlines()[-1])
+            times[w].append(got["batch"])
+            print(f"  run {r + 1}, {w} worker(s): batch {got['batch']:.1f} s, whole process {whole[w][-1]:.1f} s "
+                  f"(sum of trial times {got['trials']:.1f} s)", flush=True)
     m1, m2 = statistics.median(times[1]), statistics.median(times[2])
-    print(f"twenty trials of {args.frames} frames{' with bone loads' if args.bones else ''}, joint reactions: "
-          f"median of {args.repeat}: 1 worker {m1:.1f} s, 2 workers {m2:.1f} s -> {m1 / m2:.2f}x")
-    print(f"requirement: 2 workers >= 1.6x faster than 1 -> {'holds' if m1 / m2 >= 1.6 else 'does not hold'}")
+    p1, p2 = statistics.median(whole[1]), statistics.median(whole[2])
+    print(f"twenty trials of {args.frames} frames{' with bone loads' if args.bones else ''}, joint reactions, "
+          f"median of {args.repeat}:")
+    print(f"  whole batch (bm.batch): 1 worker {m1:.1f} s, 2 workers {m2:.1f} s -> {m1 / m2:.2f}x")
+    print(f"  whole process (python start, import bonemech, batch, exit): 1 worker {p1:.1f} s, 2 workers "
+          f"{p2:.1f} s -> {p1 / p2:.2f}x")
+    print(f"requirement: 2 workers >= 1.6x faster than 1 (whole batch) -> {'holds' if m1 / m2 >= 1.6 else 'does not hold'}")
 
 
 def _rss_mb() -> float:
@@ -108,8 +135,13 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=75)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--bones", action="store_true")
+    ap.add_argument("--one-batch", nargs=3, metavar=("WORKERS", "TABLE", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    if args.one_batch:
+        w, table, out = args.one_batch
+        _one_batch(table, out, int(w))
+        return
     both = not args.scaling and args.memory is None
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as d:
         if args.scaling or both:

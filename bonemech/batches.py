@@ -65,6 +65,15 @@ TABLE_COLUMNS = ("name", "setup", "model", "coordinates", "external_loads", "act
                  "cost", "bounds", "bones", "joints")
 #: Status of a trial in the summary.
 TRIAL_STATUSES = ("complete", "failed", "not_run")
+#: Modules a trial needs, imported once for all the workers of a local cluster
+#: (:func:`bonemech.distributed.start_local_workers`) rather than in each worker's first trial.
+#: (A name that no longer imports is skipped by the server; the trial then imports what it needs.)
+WORKER_PRELOAD = ("bonemech.batches", "bonemech.workflows", "bonemech.io.osim", "bonemech.io.osim_check",
+                  "bonemech.io.motion", "bonemech.io.outputs", "bonemech.model.splines",
+                  "bonemech.model.muscle_validation", "bonemech.geometry.paths", "bonemech.geometry.wrap",
+                  "bonemech.geometry.sanity", "bonemech.muscle.inverse", "bonemech.muscle.bounds",
+                  "bonemech.mechanics.inverse_dynamics", "bonemech.mechanics.actuators", "bonemech.qp.solve",
+                  "bonemech.mechanics.joint_reactions", "bonemech.bones.section_loads", "bonemech.bones.summary")
 _JR_FILE = "joint_reactions.sto"
 _ERROR = "__bonemech_error__"
 _SETUP_ONLY = ("name", "setup", "bones", "joints")
@@ -588,7 +597,11 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
 
     t_start = _time.perf_counter()
     expect_type("out", out, (str, Path), "a folder path (str or pathlib.Path)")
-    parse_scheduler(scheduler)
+    if parse_scheduler(scheduler).kind == "local":
+        # the workers' imports run in the background while the trials are read here
+        from bonemech.distributed import start_local_workers
+
+        start_local_workers(WORKER_PRELOAD)
     check_solver(solver)
     from bonemech.workflows import unique_names
 
@@ -640,7 +653,7 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
     interrupted, where = False, parse_scheduler(scheduler).describe()
     total = len(order)
     try:
-        with open_executor(scheduler, n_workers=n_workers, timeout=timeout) as ex:
+        with open_executor(scheduler, n_workers=n_workers, timeout=timeout, preload=WORKER_PRELOAD) as ex:
             shared: dict[str, Any] = {}
 
             def share(p):  # each distinct file goes to the workers once

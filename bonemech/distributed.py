@@ -53,7 +53,8 @@ from typing import Any, Callable, Iterable, Iterator
 from bonemech.errors import SchedulerError
 
 __all__ = ["SchedulerSpec", "parse_scheduler", "Executor", "open_executor", "FilePayload", "worker_cache",
-           "clear_worker_cache", "run_batches", "RunSummary", "BatchProgress", "default_workers", "FAST_MALLOC_ENV"]
+           "clear_worker_cache", "run_batches", "RunSummary", "BatchProgress", "default_workers", "FAST_MALLOC_ENV",
+           "LOCAL_CLUSTER_CONFIG", "BASE_PRELOAD", "start_local_workers"]
 
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:\d+)?/?$")
 _HOSTPORT = re.compile(r"^[A-Za-z0-9_.\-\[\]:]+:\d+$")
@@ -288,10 +289,94 @@ class Executor:
 #: glibc settings of the local cluster's worker processes (see :func:`open_executor`).
 FAST_MALLOC_ENV = {"MALLOC_TRIM_THRESHOLD_": str(256 * 2**20), "MALLOC_MMAP_THRESHOLD_": str(32 * 2**20)}
 
+#: Dask settings of the local cluster (client, scheduler, nannies and workers; see :func:`open_executor`).
+#: Dask's defaults suit a dashboard-watched cluster of many cores; on a workstation the periodic
+#: callbacks take CPU from the tasks: idle, the client process (scheduler and nannies) used 7.5 % of a
+#: core and each worker 5 % with the defaults, 1.5 % and 0.6 % with these (2-core machine, 2 workers).
+LOCAL_CLUSTER_CONFIG = {
+    # the statistical profiler samples the task thread's stack every 10 ms (for the dashboard,
+    # which a local cluster here does not start)
+    "distributed.worker.profile.enabled": False,
+    # event-loop health tick (default 20 ms), the nanny's memory check of its worker (100 ms),
+    # the CPU/memory monitor (500 ms) and work stealing (100 ms)
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.worker.memory.monitor-interval": "500ms",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.scheduler.work-stealing-interval": "500ms",
+}
+
+#: Modules every local worker process starts with (see :func:`start_local_workers`).
+BASE_PRELOAD = ("distributed", "numpy", "pandas", "bonemech.distributed")
+
+_FORKSERVER_LOCK = threading.Lock()
+_FORKSERVER: dict = {}  # "preload": the modules the running fork server imported
+
+
+def _worker_environ(fast_malloc: bool) -> dict[str, str]:
+    """The environment variables Dask's nanny sets before it starts a worker process, with ours."""
+    import dask
+
+    # Dask's defaults (distributed.yaml), which its config holds only once distributed is imported,
+    # under what the user's Dask config sets
+    env = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    user = dask.config.get("distributed.nanny.pre-spawn-environ", default=None) or {}
+    env.update({k: str(v) for k, v in user.items() if v is not None})
+    env.setdefault("PYTHONHASHSEED", "6640")  # what the nanny gives its workers (consistent hashing)
+    if fast_malloc:
+        env.update(FAST_MALLOC_ENV)
+    return env
+
+
+def start_local_workers(preload: Iterable[str] = ()) -> bool:
+    """Start (once per process) the fork server the local cluster's worker processes come from.
+
+    Dask's nanny starts each worker with ``spawn``: a fresh interpreter that imports Dask, numpy and
+    bonemech again (with no ``.pyc`` files, it compiles bonemech's sources again), then exits through
+    a full interpreter shutdown. With a ``forkserver``, one server process imports
+    :data:`BASE_PRELOAD` and ``preload`` once, in the background while this process reads the trials
+    and starts the scheduler, and every worker is a fork of it, with those modules already
+    imported; it exits at once when the cluster closes. The server starts with the environment the
+    nanny would give a worker (BLAS threads 1, :data:`FAST_MALLOC_ENV`) and lives as long as this
+    process; a later call with other modules does not restart it (the tasks import what is missing).
+
+    Returns False, doing nothing, where there is no fork server (Windows) or when Dask's
+    ``distributed.worker.multiprocessing-method`` was changed from its default ``spawn``.
+    """
+    import multiprocessing
+
+    try:
+        import dask
+    except ImportError:  # pragma: no cover (open_executor says so)
+        return False
+    if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover (Windows)
+        return False
+    if dask.config.get("distributed.worker.multiprocessing-method", "spawn") not in ("spawn", "forkserver"):
+        return False
+    from multiprocessing import forkserver
+
+    with _FORKSERVER_LOCK:
+        if "preload" not in _FORKSERVER:
+            modules = list(dict.fromkeys([*BASE_PRELOAD, *preload]))
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(modules)
+            env = _worker_environ(True)
+            saved = {k: os.environ.get(k) for k in env}
+            try:
+                os.environ.update(env)
+                forkserver.ensure_running()  # returns at once; the server imports the modules meanwhile
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
+            _FORKSERVER["preload"] = tuple(modules)
+    return True
+
 
 @contextmanager
 def open_executor(scheduler="local", *, n_workers: int | None = None, timeout: float = 5.0,
-                  memory_limit="auto", fast_malloc: bool = True) -> Iterator[Executor]:
+                  memory_limit="auto", fast_malloc: bool = True, preload: Iterable[str] = ()) -> Iterator[Executor]:
     """Open a scheduler (see the module docstring) for the duration of a ``with`` block.
 
     Parameters
@@ -311,7 +396,13 @@ def open_executor(scheduler="local", *, n_workers: int | None = None, timeout: f
         million page faults instead of 16 thousand per 500 samples). With ``fast_malloc`` the
         local cluster's workers get :data:`FAST_MALLOC_ENV` instead (freed memory is kept up to
         256 MiB). Workers of a remote cluster take what their ``dask worker`` was started with:
-        export these variables there for the same speed.
+        export these variables there for the same speed. With ``fast_malloc`` the local workers
+        are also forked from a server that has imported ``preload`` (see
+        :func:`start_local_workers`); without it they are spawned as Dask does by default.
+    preload : iterable of str
+        Modules the tasks need, imported once for all local workers (:func:`start_local_workers`).
+
+    The local cluster runs with :data:`LOCAL_CLUSTER_CONFIG` (fewer periodic callbacks, no profiler).
 
     Raises
     ------
@@ -357,6 +448,10 @@ def open_executor(scheduler="local", *, n_workers: int | None = None, timeout: f
     keys = list(FAST_MALLOC_ENV)
     saved = {k: os.environ.get(k) for k in keys}
     env = {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in FAST_MALLOC_ENV.items()} if fast_malloc else {}
+    env.update(LOCAL_CLUSTER_CONFIG)
+    # workers forked from a server that was started with the fast-malloc environment
+    if fast_malloc and start_local_workers(preload):
+        env["distributed.worker.multiprocessing-method"] = "forkserver"
     try:
         for k in keys:
             if fast_malloc:
