@@ -20,7 +20,8 @@ cluster (``"tcp://HOST:8786"`` or a ``distributed.Client``):
    ``joint_reactions.sto.run.json``); the folders must be reachable from the workers (a local
    cluster, or a shared file system on a remote one);
 4. ``OUT/batch_summary.csv`` (:data:`SUMMARY`) has one row per trial, in the order of the input,
-   rewritten atomically after every trial: the trial's status (``complete``, ``failed``,
+   rewritten atomically as trials finish (within a second of each, and at the end of the batch or
+   an interrupt): the trial's status (``complete``, ``failed``,
    ``not_run``), its one-line error, frames by status, seconds, peak muscle forces, peak bending
    per bone and diaphysis level (:func:`bonemech.bones.summary.bone_summary`) and peak joint
    reactions in body weights.
@@ -45,6 +46,7 @@ import glob as _glob
 import hashlib
 import json
 import math
+import threading
 import time as _time
 import warnings
 from dataclasses import dataclass, field, replace
@@ -526,6 +528,63 @@ def _summary_frame(rows: list[dict]):
     return pd.DataFrame(rows, columns=cols)
 
 
+class _SummaryWriter:
+    """Rewrites ``OUT/batch_summary.csv`` (the whole table) as trials finish, without making a batch
+    quadratic in its trials.
+
+    A rewrite costs time in proportion to the trials (about 90 ms for 200 rows of the gait2392 walk),
+    so rewriting after every trial would cost O(trials^2) in this process, which shares the cores
+    with the workers. :meth:`update` rewrites at once when the last rewrite is at least ``interval``
+    seconds old (and at least 20 times the last rewrite's duration, to keep this under 5 % of the
+    time), else a timer rewrites when that time is up: the file lags the finished trials by at most
+    that interval. :meth:`close` rewrites it a last time (the end of the batch or an interrupt)."""
+
+    def __init__(self, path: Path, rows: dict, order: list, interval: float = 1.0):
+        self.path, self.rows, self.order, self.interval = path, rows, order, float(interval)
+        self._lock = threading.Lock()
+        self._timer: threading.Timer | None = None
+        self._last, self._cost, self._dirty = -math.inf, 0.0, False
+
+    def _wait(self) -> float:
+        return max(self.interval, 20.0 * self._cost)
+
+    def _write(self):
+        from bonemech.io.outputs import write_table
+
+        t = _time.perf_counter()
+        df = _summary_frame([self.rows[n] for n in self.order])
+        write_table(self.path, df, float_format="%.10g", na_rep="")
+        self._last = _time.perf_counter()
+        self._cost, self._dirty = self._last - t, False
+        return df
+
+    def update(self, name: str, row: dict) -> None:
+        with self._lock:
+            self.rows[name] = row
+            self._dirty = True
+            late = _time.perf_counter() - self._last
+            if late >= self._wait():
+                self._write()
+            elif self._timer is None:
+                self._timer = threading.Timer(self._wait() - late, self._flush)
+                self._timer.daemon = True
+                self._timer.start()
+
+    def _flush(self) -> None:
+        with self._lock:
+            self._timer = None
+            if self._dirty:
+                self._write()
+
+    def close(self):
+        """Rewrite the table now (cancelling a pending rewrite); returns it as a DataFrame."""
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
+            return self._write()
+
+
 def _read_previous(path: Path) -> dict:
     """The rows of a previous summary by trial name ({} when there is none or it cannot be read)."""
     if not path.is_file():
@@ -592,7 +651,6 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
     """
     from bonemech.distributed import BatchProgress, open_executor, parse_scheduler, run_batches
     from bonemech.errors import Interrupted
-    from bonemech.io.outputs import write_table
     from bonemech.qp.solvers import check_solver
 
     t_start = _time.perf_counter()
@@ -642,12 +700,8 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
     order = [t.name for t in trial_list]
     out.mkdir(parents=True, exist_ok=True)
 
-    def write_summary():
-        df = _summary_frame([rows[n] for n in order])
-        write_table(summary_path, df, float_format="%.10g", na_rep="")
-        return df
-
-    write_summary()
+    summary = _SummaryWriter(summary_path, rows, order)
+    summary.close()  # every trial listed (not_run) before any runs
     ran: list[str] = []
     state = {"submitted": 0, "done": 0, "failed": sum(r["status"] == "failed" for r in rows.values())}
     interrupted, where = False, parse_scheduler(scheduler).describe()
@@ -686,11 +740,10 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
                     bar.update(finished(), text())
 
                 def record(name, row):  # a finished trial: its summary row, the file, the bar
-                    rows[name] = base[name] | {"spec_sha256": jobs[name].spec} | row
+                    summary.update(name, base[name] | {"spec_sha256": jobs[name].spec} | row)
                     state["done"] += 1
                     state["failed"] += row["status"] == "failed"
                     ran.append(name)
-                    write_summary()
                     bar.update(finished(), text())
                     if on_trial is not None:
                         on_trial(name, rows[name])
@@ -711,7 +764,7 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
         interrupted = res.interrupted
     except KeyboardInterrupt:  # while the cluster starts or closes
         interrupted = True
-    df = write_summary()
+    df = summary.close()
     result = BatchResult(df, out, ran, skipped, interrupted, _time.perf_counter() - t_start, where)
     if interrupted:
         n_done = sum(rows[n]["status"] == "complete" for n in order)

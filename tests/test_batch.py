@@ -371,3 +371,33 @@ def test_a_model_is_compiled_once_per_worker(tmp_path, monkeypatch):
                    scheduler="none", progress=False)
     assert res.exit_status == 0
     assert len(calls) == 1 and calls[0].endswith("subject01_simbody_adjusted.osim")
+
+
+def test_summary_rewrites_are_spaced_and_lag_at_most_the_interval(tmp_path):
+    """The summary is not rewritten after every trial (that is quadratic in the trials) but a row
+    reaches the file within the interval, by a timer, and close() writes whatever is pending."""
+    from bonemech.batches import _SummaryWriter
+
+    order = ["a", "b", "c"]
+    rows = {n: {"trial": n, "status": "not_run"} for n in order}
+    path = tmp_path / SUMMARY
+    w = _SummaryWriter(path, rows, order, interval=0.5)
+    w.close()
+
+    def status():
+        return list(pd.read_csv(path)["status"])
+
+    assert status() == ["not_run"] * 3
+    time.sleep(0.6)
+    w.update("a", {"trial": "a", "status": "complete"})  # the last rewrite is old: at once
+    assert status() == ["complete", "not_run", "not_run"]
+    w.update("b", {"trial": "b", "status": "failed"})  # too soon: the timer writes it
+    assert status() == ["complete", "not_run", "not_run"]
+    deadline = time.time() + 5
+    while status()[1] != "failed" and time.time() < deadline:
+        time.sleep(0.05)
+    assert status() == ["complete", "failed", "not_run"]
+    w.update("c", {"trial": "c", "status": "complete"})
+    df = w.close()  # pending: written now, the timer cancelled
+    assert status() == ["complete", "failed", "complete"] == list(df["status"])
+    assert w._timer is None
