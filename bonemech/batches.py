@@ -528,6 +528,15 @@ def _summary_frame(rows: list[dict]):
     return pd.DataFrame(rows, columns=cols)
 
 
+def _longest_first(names: list[str], jobs: dict) -> list[str]:
+    """Trials by decreasing time range (a trial over the whole recording first), else in input order."""
+    def span(n):
+        tr = jobs[n].options.get("time_range")
+        return math.inf if tr is None else round(float(tr[1]) - float(tr[0]), 6)  # equal spans: ties
+
+    return sorted(names, key=lambda n: -span(n))
+
+
 class _SummaryWriter:
     """Rewrites ``OUT/batch_summary.csv`` (the whole table) as trials finish, without making a batch
     quadratic in its trials.
@@ -718,7 +727,9 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
                 return shared[p.digest]
 
             def tasks():
-                for n in todo:
+                # on several workers the longest trials go first, so that no long one is left
+                # running alone at the end (longest-processing-time order; outputs do not depend on it)
+                for n in (_longest_first(todo, jobs) if ex.n_workers > 1 else todo):
                     j = jobs[n]
                     light = replace(j, model=None, coordinates=None, external_loads=None, external_data=None,
                                     actuators=())

@@ -401,3 +401,15 @@ def test_summary_rewrites_are_spaced_and_lag_at_most_the_interval(tmp_path):
     df = w.close()  # pending: written now, the timer cancelled
     assert status() == ["complete", "failed", "complete"] == list(df["status"])
     assert w._timer is None
+
+
+def test_longest_trials_are_submitted_first_on_several_workers():
+    from types import SimpleNamespace
+
+    from bonemech.batches import _longest_first
+
+    jobs = {"a": SimpleNamespace(options={"time_range": (0.5, 0.6)}),
+            "b": SimpleNamespace(options={"time_range": (0.5, 1.5)}),
+            "c": SimpleNamespace(options={"time_range": None}),  # the whole recording
+            "d": SimpleNamespace(options={"time_range": (1.0, 1.1)})}
+    assert _longest_first(["a", "b", "c", "d"], jobs) == ["c", "b", "a", "d"]  # ties keep the input order
