@@ -363,7 +363,9 @@ def trial_job(trial: Trial, out: str | Path, *, bones: Sequence[str] | None = No
     origins = {p.digest: str(path) for p, path in pairs if p is not None}
     if dp is not None:
         origins[dp.digest] = _datafile(ext, cache)
-    return TrialJob(trial.name, str(Path(out) / trial.name), mp, cp, ep, dp, ap, kw, tj, bool(lenient), digest, origins)
+    # absolute: a local worker's working directory is the one its fork server started in
+    folder = str(Path(out).absolute() / trial.name)
+    return TrialJob(trial.name, folder, mp, cp, ep, dp, ap, kw, tj, bool(lenient), digest, origins)
 
 
 def _peak(v: np.ndarray) -> float:

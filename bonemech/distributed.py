@@ -338,6 +338,8 @@ def start_local_workers(preload: Iterable[str] = ()) -> bool:
     imported; it exits at once when the cluster closes. The server starts with the environment the
     nanny would give a worker (BLAS threads 1, :data:`FAST_MALLOC_ENV`) and lives as long as this
     process; a later call with other modules does not restart it (the tasks import what is missing).
+    Workers therefore start with the environment variables, working directory and ``sys.path`` this
+    process had when the server started: give tasks absolute paths.
 
     Returns False, doing nothing, where there is no fork server (Windows) or when Dask's
     ``distributed.worker.multiprocessing-method`` was changed from its default ``spawn``.
