@@ -105,12 +105,13 @@ def _rss_mb() -> float:
 
 def memory(args, tmp: Path) -> None:
     import bonemech as bm
+    from bonemech.batches import WORKER_PRELOAD
     from bonemech.distributed import open_executor
 
     n = args.memory
     table = _table(tmp, n, 5, False)
     rss: list[float] = []
-    with open_executor("local", n_workers=1) as ex:
+    with open_executor("local", n_workers=1, preload=WORKER_PRELOAD) as ex:  # the worker bm.batch starts
         client = ex.client
 
         def on_trial(name, row):
