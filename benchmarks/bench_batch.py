@@ -92,7 +92,8 @@ def scaling(args, tmp: Path) -> None:
     print(f"  whole batch (bm.batch): 1 worker {m1:.1f} s, 2 workers {m2:.1f} s -> {m1 / m2:.2f}x")
     print(f"  whole process (python start, import bonemech, batch, exit): 1 worker {p1:.1f} s, 2 workers "
           f"{p2:.1f} s -> {p1 / p2:.2f}x")
-    print(f"requirement: 2 workers >= 1.6x faster than 1 (whole batch) -> {'holds' if m1 / m2 >= 1.6 else 'does not hold'}")
+    verdict = "holds" if m1 / m2 >= 1.6 else "does not hold"
+    print(f"requirement: 2 workers >= 1.6x faster than 1 (whole batch) -> {verdict}")
 
 
 def _rss_mb() -> float:

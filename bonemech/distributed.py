@@ -582,7 +582,7 @@ class BatchProgress:
 
             self._bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                  TextColumn(self.unit), TimeRemainingColumn(), TextColumn("{task.fields[text]}"),
-                                 transient=False)
+                                 transient=False, refresh_per_second=2)  # rich's 10 Hz: CPU the workers need
             self._bar.start()
             self._task = self._bar.add_task(self.description, total=self.total, text="")
         return self
