@@ -20,7 +20,8 @@ cluster (``"tcp://HOST:8786"`` or a ``distributed.Client``):
    ``joint_reactions.sto.run.json``); the folders must be reachable from the workers (a local
    cluster, or a shared file system on a remote one);
 4. ``OUT/batch_summary.csv`` (:data:`SUMMARY`) has one row per trial, in the order of the input,
-   rewritten atomically after every trial: the trial's status (``complete``, ``failed``,
+   rewritten atomically as trials finish (within a second of each, and at the end of the batch or
+   an interrupt): the trial's status (``complete``, ``failed``,
    ``not_run``), its one-line error, frames by status, seconds, peak muscle forces, peak bending
    per bone and diaphysis level (:func:`bonemech.bones.summary.bone_summary`) and peak joint
    reactions in body weights.
@@ -45,6 +46,7 @@ import glob as _glob
 import hashlib
 import json
 import math
+import threading
 import time as _time
 import warnings
 from dataclasses import dataclass, field, replace
@@ -65,6 +67,15 @@ TABLE_COLUMNS = ("name", "setup", "model", "coordinates", "external_loads", "act
                  "cost", "bounds", "bones", "joints")
 #: Status of a trial in the summary.
 TRIAL_STATUSES = ("complete", "failed", "not_run")
+#: Modules a trial needs, imported once for all the workers of a local cluster
+#: (:func:`bonemech.distributed.start_local_workers`) rather than in each worker's first trial.
+#: (A name that no longer imports is skipped by the server; the trial then imports what it needs.)
+WORKER_PRELOAD = ("bonemech.batches", "bonemech.workflows", "bonemech.io.osim", "bonemech.io.osim_check",
+                  "bonemech.io.motion", "bonemech.io.outputs", "bonemech.model.splines",
+                  "bonemech.model.muscle_validation", "bonemech.geometry.paths", "bonemech.geometry.wrap",
+                  "bonemech.geometry.sanity", "bonemech.muscle.inverse", "bonemech.muscle.bounds",
+                  "bonemech.mechanics.inverse_dynamics", "bonemech.mechanics.actuators", "bonemech.qp.solve",
+                  "bonemech.mechanics.joint_reactions", "bonemech.bones.section_loads", "bonemech.bones.summary")
 _JR_FILE = "joint_reactions.sto"
 _ERROR = "__bonemech_error__"
 _SETUP_ONLY = ("name", "setup", "bones", "joints")
@@ -352,7 +363,9 @@ def trial_job(trial: Trial, out: str | Path, *, bones: Sequence[str] | None = No
     origins = {p.digest: str(path) for p, path in pairs if p is not None}
     if dp is not None:
         origins[dp.digest] = _datafile(ext, cache)
-    return TrialJob(trial.name, str(Path(out) / trial.name), mp, cp, ep, dp, ap, kw, tj, bool(lenient), digest, origins)
+    # absolute: a local worker's working directory is the one its fork server started in
+    folder = str(Path(out).absolute() / trial.name)
+    return TrialJob(trial.name, folder, mp, cp, ep, dp, ap, kw, tj, bool(lenient), digest, origins)
 
 
 def _peak(v: np.ndarray) -> float:
@@ -531,6 +544,72 @@ def _summary_frame(rows: list[dict]):
     return pd.DataFrame(rows, columns=cols)
 
 
+def _longest_first(names: list[str], jobs: dict) -> list[str]:
+    """Trials by decreasing time range (a trial over the whole recording first), else in input order."""
+    def span(n):
+        tr = jobs[n].options.get("time_range")
+        return math.inf if tr is None else round(float(tr[1]) - float(tr[0]), 6)  # equal spans: ties
+
+    return sorted(names, key=lambda n: -span(n))
+
+
+class _SummaryWriter:
+    """Rewrites ``OUT/batch_summary.csv`` (the whole table) as trials finish, without making a batch
+    quadratic in its trials.
+
+    A rewrite costs time in proportion to the trials (about 90 ms for 200 rows of the gait2392 walk),
+    so rewriting after every trial would cost O(trials^2) in this process, which shares the cores
+    with the workers. :meth:`update` rewrites at once when the last rewrite is at least ``interval``
+    seconds old (and at least 20 times the last rewrite's duration, to keep this under 5 % of the
+    time), else a timer rewrites when that time is up: the file lags the finished trials by at most
+    that interval. :meth:`close` rewrites it a last time (the end of the batch or an interrupt)."""
+
+    def __init__(self, path: Path, rows: dict, order: list, interval: float = 1.0):
+        self.path, self.rows, self.order, self.interval = path, rows, order, float(interval)
+        self._lock = threading.Lock()
+        self._timer: threading.Timer | None = None
+        self._last, self._cost, self._dirty = -math.inf, 0.0, False
+
+    def _wait(self) -> float:
+        return max(self.interval, 20.0 * self._cost)
+
+    def _write(self):
+        from bonemech.io.outputs import write_table
+
+        t = _time.perf_counter()
+        df = _summary_frame([self.rows[n] for n in self.order])
+        write_table(self.path, df, float_format="%.10g", na_rep="")
+        self._last = _time.perf_counter()
+        self._cost, self._dirty = self._last - t, False
+        return df
+
+    def update(self, name: str, row: dict) -> None:
+        with self._lock:
+            self.rows[name] = row
+            self._dirty = True
+            late = _time.perf_counter() - self._last
+            if late >= self._wait():
+                self._write()
+            elif self._timer is None:
+                self._timer = threading.Timer(self._wait() - late, self._flush)
+                self._timer.daemon = True
+                self._timer.start()
+
+    def _flush(self) -> None:
+        with self._lock:
+            self._timer = None
+            if self._dirty:
+                self._write()
+
+    def close(self):
+        """Rewrite the table now (cancelling a pending rewrite); returns it as a DataFrame."""
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
+            return self._write()
+
+
 def _read_previous(path: Path) -> dict:
     """The rows of a previous summary by trial name ({} when there is none or it cannot be read)."""
     if not path.is_file():
@@ -597,12 +676,15 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
     """
     from bonemech.distributed import BatchProgress, open_executor, parse_scheduler, run_batches
     from bonemech.errors import Interrupted
-    from bonemech.io.outputs import write_table
     from bonemech.qp.solvers import check_solver
 
     t_start = _time.perf_counter()
     expect_type("out", out, (str, Path), "a folder path (str or pathlib.Path)")
-    parse_scheduler(scheduler)
+    if parse_scheduler(scheduler).kind == "local":
+        # the workers' imports run in the background while the trials are read here
+        from bonemech.distributed import start_local_workers
+
+        start_local_workers(WORKER_PRELOAD)
     check_solver(solver)
     from bonemech.workflows import unique_names
 
@@ -643,18 +725,14 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
     order = [t.name for t in trial_list]
     out.mkdir(parents=True, exist_ok=True)
 
-    def write_summary():
-        df = _summary_frame([rows[n] for n in order])
-        write_table(summary_path, df, float_format="%.10g", na_rep="")
-        return df
-
-    write_summary()
+    summary = _SummaryWriter(summary_path, rows, order)
+    summary.close()  # every trial listed (not_run) before any runs
     ran: list[str] = []
     state = {"submitted": 0, "done": 0, "failed": sum(r["status"] == "failed" for r in rows.values())}
     interrupted, where = False, parse_scheduler(scheduler).describe()
     total = len(order)
     try:
-        with open_executor(scheduler, n_workers=n_workers, timeout=timeout) as ex:
+        with open_executor(scheduler, n_workers=n_workers, timeout=timeout, preload=WORKER_PRELOAD) as ex:
             shared: dict[str, Any] = {}
 
             def share(p):  # each distinct file goes to the workers once
@@ -665,7 +743,9 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
                 return shared[p.digest]
 
             def tasks():
-                for n in todo:
+                # on several workers the longest trials go first, so that no long one is left
+                # running alone at the end (longest-processing-time order; outputs do not depend on it)
+                for n in (_longest_first(todo, jobs) if ex.n_workers > 1 else todo):
                     j = jobs[n]
                     light = replace(j, model=None, coordinates=None, external_loads=None, external_data=None,
                                     actuators=())
@@ -687,11 +767,10 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
                     bar.update(finished(), text())
 
                 def record(name, row):  # a finished trial: its summary row, the file, the bar
-                    rows[name] = base[name] | {"spec_sha256": jobs[name].spec} | row
+                    summary.update(name, base[name] | {"spec_sha256": jobs[name].spec} | row)
                     state["done"] += 1
                     state["failed"] += row["status"] == "failed"
                     ran.append(name)
-                    write_summary()
                     bar.update(finished(), text())
                     if on_trial is not None:
                         on_trial(name, rows[name])
@@ -712,7 +791,7 @@ def batch(trials, *, out: str | Path = "batch_results", scheduler="local", n_wor
         interrupted = res.interrupted
     except KeyboardInterrupt:  # while the cluster starts or closes
         interrupted = True
-    df = write_summary()
+    df = summary.close()
     result = BatchResult(df, out, ran, skipped, interrupted, _time.perf_counter() - t_start, where)
     if interrupted:
         n_done = sum(rows[n]["status"] == "complete" for n in order)
