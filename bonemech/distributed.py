@@ -312,6 +312,31 @@ _FORKSERVER_LOCK = threading.Lock()
 _FORKSERVER: dict = {}  # "preload": the modules the running fork server imported
 
 
+@contextmanager
+def _environ(values: dict[str, str | None]):
+    """Set (a value) or unset (``None``) environment variables for the block, then restore them.
+
+    Parameters
+    ----------
+    values : dict of str to str or None
+        Variable name to the value it has inside the block; ``None`` removes the variable there.
+    """
+    saved = {k: os.environ.get(k) for k in values}
+    try:
+        for k, v in values.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _worker_environ(fast_malloc: bool) -> dict[str, str]:
     """The environment variables Dask's nanny sets before it starts a worker process, with ours."""
     import dask
@@ -361,17 +386,8 @@ def start_local_workers(preload: Iterable[str] = ()) -> bool:
             modules = list(dict.fromkeys([*BASE_PRELOAD, *preload]))
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(modules)
-            env = _worker_environ(True)
-            saved = {k: os.environ.get(k) for k in env}
-            try:
-                os.environ.update(env)
+            with _environ(_worker_environ(True)):
                 forkserver.ensure_running()  # returns at once; the server imports the modules meanwhile
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
             _FORKSERVER["preload"] = tuple(modules)
     return True
 
@@ -447,30 +463,17 @@ def open_executor(scheduler="local", *, n_workers: int | None = None, timeout: f
 
     # the nanny takes these variables from os.environ before its config (and leaves them there),
     # so they are set in both for the start of the cluster and restored afterwards
-    keys = list(FAST_MALLOC_ENV)
-    saved = {k: os.environ.get(k) for k in keys}
     env = {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in FAST_MALLOC_ENV.items()} if fast_malloc else {}
     env.update(LOCAL_CLUSTER_CONFIG)
     # workers forked from a server that was started with the fast-malloc environment
     if fast_malloc and start_local_workers(preload):
         env["distributed.worker.multiprocessing-method"] = "forkserver"
-    try:
-        for k in keys:
-            if fast_malloc:
-                os.environ[k] = FAST_MALLOC_ENV[k]
-            else:
-                os.environ.pop(k, None)
-        with warnings.catch_warnings(), dask.config.set(env):
-            # another cluster on this machine holds the default HTTP port: Dask picks another one
-            warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR, memory_limit=memory_limit)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    os_env = {k: (v if fast_malloc else None) for k, v in FAST_MALLOC_ENV.items()}
+    with _environ(os_env), warnings.catch_warnings(), dask.config.set(env):
+        # another cluster on this machine holds the default HTTP port: Dask picks another one
+        warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR, memory_limit=memory_limit)
     client = Client(cluster, set_as_default=False)
     try:
         yield Executor("local", client, n, f"a local Dask cluster of {n} worker process(es)")
