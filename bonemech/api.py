@@ -22,11 +22,7 @@ from bonemech.errors import DataError, expect_type
 
 __all__ = list(_API)  # the curated names are listed once, in the package (bonemech._API)
 
-MODEL_TYPES = "a path (str or pathlib.Path) of an .osim file, or a Model (bonemech.read_model)"
-MOTION_TYPES = ("a path (str or pathlib.Path) of a .mot/.sto coordinates file, a Storage "
-                "(bonemech.io.storage.read_storage) or a Motion (bonemech.read_motion)")
-LOADS_TYPES = ("a path (str or pathlib.Path) of an ExternalLoads .xml file, or ExternalLoads "
-               "(bonemech.read_external_loads)")
+from bonemech.mechanics.trial import LOADS_TYPES, MODEL_TYPES, MOTION_TYPES  # noqa: F401 (one wording)
 
 
 def read_model(model, *, lenient: bool = False):
@@ -77,11 +73,9 @@ def read_motion(model, motion, *, lowpass: float | None = None, time_range: tupl
     expect_type("motion", motion, (str, Path, Storage, Motion), MOTION_TYPES)
     if not isinstance(motion, Motion):
         return _read_motion(m, motion, lowpass=lowpass, time_range=time_range)
-    if tuple(motion.coordinate_names) != tuple(m.coordinate_names):
-        raise DataError(f"motion: its coordinates ({motion.source}) are not those of model {m.name!r}; read the "
-                        f"coordinates file for this model (bonemech.read_motion(model, path))")
-    if lowpass is not None:
-        raise DataError("lowpass: a Motion is already differentiated; give the coordinates file to filter it")
+    from bonemech.mechanics.trial import check_loaded_motion
+
+    check_loaded_motion(m, motion, lowpass)
     if time_range is not None:
         import numpy as np
 

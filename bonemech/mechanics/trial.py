@@ -158,11 +158,7 @@ class Trial:
         expect_type("motion", motion, (str, Path, Storage, Motion), MOTION_TYPES)
         expect_type("external_loads", external_loads, (str, Path) + _loads_type(), LOADS_TYPES, allow_none=True)
         if isinstance(motion, Motion):
-            if tuple(motion.coordinate_names) != tuple(model.coordinate_names):
-                raise DataError(f"motion: its coordinates ({motion.source}) are not those of model {model.name!r}; "
-                                f"read the coordinates file for this model (bonemech.read_motion(model, path))")
-            if lowpass is not None:
-                raise DataError("lowpass: a Motion is already differentiated; give the coordinates file to filter it")
+            check_loaded_motion(model, motion, lowpass)
             pad = 0
         else:
             # the AnalyzeTool splines the whole file (after the low-pass) and hands the analysis its frames
@@ -234,6 +230,16 @@ class Trial:
         return inverse_dynamics(self.model, mo.q, mo.qdot, mo.qddot, time=mo.time,
                                 external_loads=self.external_loads, kinematics=self.kinematics,
                                 body_motion=self.body_motion)
+
+
+def check_loaded_motion(model: Model, motion, lowpass: float | None = None) -> None:
+    """Refuse a loaded :class:`~bonemech.io.motion.Motion` of another model, or one given with a
+    low-pass cut-off (it is differentiated already), with a :class:`~bonemech.errors.DataError`."""
+    if tuple(motion.coordinate_names) != tuple(model.coordinate_names):
+        raise DataError(f"motion: its coordinates ({motion.source}) are not those of model {model.name!r}; "
+                        f"read the coordinates file for this model (bonemech.read_motion(model, path))")
+    if lowpass is not None:
+        raise DataError("lowpass: a Motion is already differentiated; give the coordinates file to filter it")
 
 
 def _loads_type() -> tuple:
